@@ -28,13 +28,19 @@ from dataclasses import dataclass
 import numpy as np
 
 from offboard.config import VehicleParams
+from offboard.frames import wrap_angle
 from offboard.types import FlatOutput
 
-__all__ = ["FlatState", "flat_to_state", "SingularFlatnessError"]
+__all__ = ["FlatState", "flat_to_state", "state_to_flat", "SingularFlatnessError"]
 
 
 class SingularFlatnessError(ValueError):
-    """The flat outputs ask for no thrust (r'' = -g a3) or b3 along c2 (eq. 9, 11)."""
+    """The map is singular at some sample.
+
+    Forward map: the flat outputs ask for no thrust (r'' = -g a3, eq. 9) or b3 along
+    c2 (eq. 11). Inverse map: b3 is horizontal, so b1 is vertical and the yaw rate
+    cannot be read from the body rates (eq. 21 divides by b1 . c1 = 0).
+    """
 
 
 @dataclass(frozen=True)
@@ -52,6 +58,7 @@ class FlatState:
         moments_flu_n_m: [u2, u3, u4], N m, (N, 3) (eq. 24).
         rotor_speed_sq_rad2_s2: w_i^2 from the inverse mixer (eq. 3), (N, 4); a negative
             entry means the inputs are out of reach of any rotor speed.
+        t_s: sample times, s, (N,); ``None`` if unknown (a hand-built state).
     """
 
     position_m: np.ndarray
@@ -64,6 +71,7 @@ class FlatState:
     thrust_accel_n_s2: np.ndarray
     moments_flu_n_m: np.ndarray
     rotor_speed_sq_rad2_s2: np.ndarray
+    t_s: np.ndarray | None = None
 
     @property
     def rotor_speed_rad_s(self) -> np.ndarray:
@@ -75,6 +83,21 @@ class FlatState:
     def tilt_rad(self) -> np.ndarray:
         """Angle between b3 and a3, rad, (N,)."""
         return np.arccos(np.clip(self.rotation[:, 2, 2], -1.0, 1.0))
+
+    @property
+    def euler_zyx_rad(self) -> np.ndarray:
+        """Roll, pitch, yaw (phi, theta, psi) of ``R = Rz(psi) Ry(theta) Rx(phi)`` (eq. 14), rad, (N, 3).
+
+        Pitch is in [-pi/2, pi/2], roll and yaw in (-pi, pi] (as
+        :func:`offboard.frames.euler_zyx_from_rotmat`). The yaw equals the flat
+        output psi (wrapped) while b3 points up (b3 . a3 > 0); with b3 pointing down
+        eq. (11) flips b1 and the Z-Y-X yaw is psi + pi.
+        """
+        R = self.rotation
+        roll = np.arctan2(R[:, 2, 1], R[:, 2, 2])
+        pitch = -np.arcsin(np.clip(R[:, 2, 0], -1.0, 1.0))
+        yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
+        return np.stack([roll, pitch, yaw], axis=1)
 
 
 def _rows_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -168,4 +191,105 @@ def flat_to_state(flat: FlatOutput, vehicle: VehicleParams) -> FlatState:
         thrust_accel_n_s2=ddu1,
         moments_flu_n_m=moments,
         rotor_speed_sq_rad2_s2=w_sq,
+        t_s=np.broadcast_to(np.asarray(flat.t_s, dtype=float), (n,)).copy(),
+    )
+
+
+def state_to_flat(
+    state: FlatState,
+    vehicle: VehicleParams,
+    *,
+    yaw_near_rad: float | np.ndarray | None = None,
+) -> FlatOutput:
+    """Recover the flat outputs and their derivatives from state and inputs (§II-B, last line).
+
+    The inverse of :func:`flat_to_state`: from r, r', R, Omega, Omega', u1, u1', u1''
+    (all in ``state``) it returns r, r', r'', r''', r'''' and psi, psi', psi''.
+
+    * r'' from eq. (4): ``r'' = (u1 / m) b3 - g a3``;
+    * r''' from eq. (15): ``m r''' = u1' b3 + u1 b3'`` with ``b3' = R (Omega x e3)``;
+    * r'''' from eq. (22): ``m r'''' = u1'' b3 + 2 u1' b3' + u1 b3''`` with
+      ``b3'' = R (Omega' x e3 + Omega x (Omega x e3))``;
+    * psi from eq. (11): b1 is perpendicular to c2, so c1 is the horizontal
+      direction of b1, signed by b3 . a3 (the Z-Y-X yaw of eq. 14 while b3 points up);
+    * psi' from eq. (21) in vector form, ``Omega3 (b2.c2) = Omega2 (b3.c2) + psi' (b1.c1)``,
+      and psi'' from its time derivative (module docstring).
+
+    Any rotation with b3 not horizontal is of the form of eq. (11) for exactly one
+    psi (mod 2 pi), so every such state has flat outputs; u1 = 0 is allowed here
+    (the forward map is singular there, not this one).
+
+    Args:
+        state: state and inputs, leading axis = samples (as :func:`flat_to_state`
+            returns them); ``state.t_s`` is copied to the result (zeros if ``None``).
+        vehicle: mass and gravity.
+        yaw_near_rad: psi is only known modulo 2 pi; if given (scalar or (N,)), each
+            returned yaw is the member of its 2 pi family nearest to this value, rad.
+            Otherwise yaw is in [-pi, pi).
+
+    Raises:
+        SingularFlatnessError: where b3 is horizontal (b1 . c1 = 0, eq. 21 divides by it).
+    """
+    R = np.asarray(state.rotation, dtype=float).reshape(-1, 3, 3)
+    n = R.shape[0]
+    omega = np.asarray(state.omega_flu_rad_s, dtype=float).reshape(n, 3)
+    omega_dot = np.asarray(state.omega_dot_flu_rad_s2, dtype=float).reshape(n, 3)
+    u1 = np.broadcast_to(np.asarray(state.thrust_n, dtype=float), (n,))
+    du1 = np.broadcast_to(np.asarray(state.thrust_rate_n_s, dtype=float), (n,))
+    ddu1 = np.broadcast_to(np.asarray(state.thrust_accel_n_s2, dtype=float), (n,))
+    m, g = vehicle.mass_kg, vehicle.gravity_m_s2
+    b1, b2, b3 = R[:, :, 0], R[:, :, 1], R[:, :, 2]
+    w1, w2, w3 = omega[:, 0], omega[:, 1], omega[:, 2]
+    dw1, dw2, dw3 = omega_dot[:, 0], omega_dot[:, 1], omega_dot[:, 2]
+
+    # eq. (4), (15), (22) solved for the derivatives of r.
+    acc = (u1 / m)[:, None] * b3
+    acc[:, 2] -= g
+    db3 = w2[:, None] * b1 - w1[:, None] * b2  # b3' = R (Omega x e3)
+    jerk = (du1[:, None] * b3 + u1[:, None] * db3) / m
+    # b3'' = R (Omega' x e3 + Omega x (Omega x e3)); body coordinates first.
+    ddb3_body = np.stack([dw2 + w3 * w1, -dw1 + w3 * w2, -(w1 * w1 + w2 * w2)], axis=1)
+    ddb3 = np.einsum("nij,nj->ni", R, ddb3_body)
+    snap = (ddu1[:, None] * b3 + 2.0 * du1[:, None] * db3 + u1[:, None] * ddb3) / m
+
+    # Yaw: eq. (11) gives b1 = (c2 x b3)/|c2 x b3|, so b1 . c2 = 0 and
+    # b1 . c1 = (b3 . a3)/|c2 x b3|: c1 is the horizontal direction of +-b1.
+    up = np.where(b3[:, 2] >= 0.0, 1.0, -1.0)
+    psi = np.arctan2(up * b1[:, 1], up * b1[:, 0])
+    cpsi, spsi = np.cos(psi), np.sin(psi)
+    b1c1 = b1[:, 0] * cpsi + b1[:, 1] * spsi
+    if np.any(np.abs(b1c1) < 1e-9):
+        i = int(np.argmin(np.abs(b1c1)))
+        raise SingularFlatnessError(f"sample {i}: b3 is horizontal, yaw rate undefined (eq. 21)")
+    b2c1 = b2[:, 0] * cpsi + b2[:, 1] * spsi
+    b3c1 = b3[:, 0] * cpsi + b3[:, 1] * spsi
+    b2c2 = -b2[:, 0] * spsi + b2[:, 1] * cpsi
+    b3c2 = -b3[:, 0] * spsi + b3[:, 1] * cpsi
+    # eq. (21) in vector form, solved for psi'.
+    dpsi = (w3 * b2c2 - w2 * b3c2) / b1c1
+    # Its time derivative (the identities used in flat_to_state), solved for psi''.
+    d_b2c2 = w1 * b3c2 - dpsi * b2c1
+    d_b3c2 = -w1 * b2c2 - dpsi * b3c1
+    d_b1c1 = w3 * b2c1 - w2 * b3c1
+    ddpsi = (dw3 * b2c2 + w3 * d_b2c2 - dw2 * b3c2 - w2 * d_b3c2 - dpsi * d_b1c1) / b1c1
+
+    if yaw_near_rad is None:
+        psi = wrap_angle(psi)
+    else:
+        near = np.asarray(yaw_near_rad, dtype=float)
+        psi = near + wrap_angle(psi - near)
+    if state.t_s is None:
+        t_s = np.zeros(n)
+    else:
+        t_s = np.broadcast_to(np.asarray(state.t_s, dtype=float), (n,)).copy()
+    return FlatOutput(
+        t_s=t_s,
+        position_m=np.asarray(state.position_m, dtype=float).reshape(n, 3),
+        velocity_m_s=np.asarray(state.velocity_m_s, dtype=float).reshape(n, 3),
+        acceleration_m_s2=acc,
+        jerk_m_s3=jerk,
+        snap_m_s4=snap,
+        yaw_rad=psi,
+        yaw_rate_rad_s=dpsi,
+        yaw_acceleration_rad_s2=ddpsi,
     )
