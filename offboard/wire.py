@@ -93,6 +93,7 @@ __all__ = [
     "vehicle_hash",
     "encode_pose",
     "decode_pose",
+    "peek_sequence",
     "encode_pose_stamped",
     "decode_pose_stamped",
     "stamp_from_time",
@@ -338,6 +339,19 @@ def decode_pose(buf: bytes | bytearray | memoryview) -> PoseMessage:
         raise WireError(WireErrorKind.NOT_FINITE, _first_not_finite(values, ("t_s",) + _FIELD_NAMES))
     q = _check_unit_quaternion(qw, qx, qy, qz, f"sequence {seq}")
     return PoseMessage(t_s, (px, py, pz), q, seq, vhash, frame_id)
+
+
+_SEQUENCE = struct.Struct("<I")
+
+
+def peek_sequence(buf: bytes | bytearray | memoryview) -> int | None:
+    """The sequence number of a binary-layout payload of the right size and magic, else None.
+
+    Lets a receiver count lost captures even when a sample's values are invalid.
+    """
+    if len(buf) != POSE_SIZE or buf[:4] != MAGIC:
+        return None
+    return _SEQUENCE.unpack_from(buf, 12)[0]
 
 
 # --- ROS 2 CDR geometry_msgs/msg/PoseStamped ------------------------------------
