@@ -1,0 +1,321 @@
+"""LQR about hover (paper §IV-B, eq. 47-51), full-state and cascade forms.
+
+Model (eq. 47): ``q = [r, r', (roll, pitch, yaw), Omega]`` and ``u = [u1, u2, u3, u4]``
+linearized at hover with heading psi: ``r''_x = g (s roll + c pitch)``,
+``r''_y = g (-c roll + s pitch)``, ``r''_z = du1 / m``, Euler rates = Omega
+(small angles), ``Omega' = J^-1 [u2, u3, u4]``.
+
+Weights (eq. 50-51): Bryson's rule. ``R = diag(u_max^-2)`` with ``u1_max`` the
+thrust room around hover (``min(T_max - m g, m g - eps)``) and ``u2..u4_max``
+the largest moments the mixer can make within the rotor-speed limits;
+``Q = q_r_scale * diag(x_max^-2)`` with roll/pitch bounded by the vehicle's
+tilt limit, rates by its body-rate limit, and position, velocity and yaw errors
+from ``[lqr]`` of the gains file. ``q_r_scale`` is the one tuning knob (§VIII-B).
+Gains from ``scipy.linalg.solve_continuous_are``, once, at construction.
+
+Heading: with position and velocity errors expressed in the heading frame C of
+the reference yaw (``Rz(-psi)``), ``A(psi)`` becomes ``A(0)`` exactly (and B does
+not change), so one gain ``K(0)`` serves every heading: ``K(psi) = K(0) T(psi)``.
+The cost is thereby defined in the heading frame.
+
+* :class:`LQRFullStateController` (``lqr_full``): eq. (48) for thrust *and* moments
+  (the simulator's inner loop, or a flight stack taking moments), with the
+  flatness inputs (eq. 10, 24) as feed-forward.
+* :class:`LQRController` (``lqr``): the translational subsystem of eq. (47) with
+  roll, pitch and u1 as inputs (the eq. 38 model), giving attitude + thrust
+  setpoints for offboard use; tilt limit with altitude priority as in the PID.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.linalg
+
+from offboard.config import VehicleParams
+from offboard.control.base import (
+    euler_zyx_from_quat,
+    flat_axes,
+    flat_feedforward,
+    quat_from_euler_zyx,
+    quat_from_rotmat,
+    wrap_pi,
+)
+from offboard.control.gains import ControllerGains
+from offboard.control.saturation import limit_tilt_roll_pitch
+from offboard.control.thrust import HoverThrustEstimator, ThrustModel
+from offboard.types import AttitudeThrust, FlatOutput, VehicleState
+
+__all__ = [
+    "hover_linearization",
+    "translational_model",
+    "input_limits",
+    "full_state_weights",
+    "translational_weights",
+    "lqr_gain",
+    "LQRController",
+    "LQRFullStateController",
+]
+
+
+def hover_linearization(vehicle: VehicleParams, yaw_rad: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """``(A, B)`` of eq. (47): 12 states ``[r, r', roll, pitch, yaw, Omega]``, 4 inputs ``[u1, u2, u3, u4]``."""
+    g = vehicle.gravity_m_s2
+    s, c = math.sin(yaw_rad), math.cos(yaw_rad)
+    A = np.zeros((12, 12))
+    A[0:3, 3:6] = np.eye(3)
+    A[3, 6], A[3, 7] = g * s, g * c
+    A[4, 6], A[4, 7] = -g * c, g * s
+    A[6:9, 9:12] = np.eye(3)
+    B = np.zeros((12, 4))
+    B[5, 0] = 1.0 / vehicle.mass_kg
+    B[9:12, 1:4] = np.linalg.inv(vehicle.inertia_kg_m2)
+    return A, B
+
+
+def translational_model(vehicle: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
+    """``(A, B)`` of the eq. (38) subsystem in the heading frame: states ``[r_c, r_c']``, inputs ``[roll, pitch, du1]``."""
+    g = vehicle.gravity_m_s2
+    A = np.zeros((6, 6))
+    A[0:3, 3:6] = np.eye(3)
+    B = np.zeros((6, 3))
+    B[3, 1] = g  # x_c'' = g pitch
+    B[4, 0] = -g  # y_c'' = -g roll
+    B[5, 2] = 1.0 / vehicle.mass_kg
+    return A, B
+
+
+def input_limits(vehicle: VehicleParams, gains: ControllerGains) -> np.ndarray:
+    """Bryson bounds of eq. (51): ``[u1_max, u2_max, u3_max, u4_max]``, N and N m.
+
+    ``u1_max``: thrust room about hover; ``u2..u4_max``: the largest moment about
+    each body axis the mixer (eq. 3) can make with rotor speeds in their limits.
+    """
+    lim = gains.limits
+    mg = vehicle.hover_thrust_n
+    u1 = min(lim.thrust_max_n - mg, mg - lim.thrust_min_n)
+    w2_min, w2_max = vehicle.rotor_speed_min_rad_s**2, vehicle.rotor_speed_max_rad_s**2
+    rows = vehicle.mixer[1:4]
+    moments = np.clip(rows, 0.0, None).sum(axis=1) * w2_max + np.clip(rows, None, 0.0).sum(axis=1) * w2_min
+    return np.concatenate([[u1], moments])
+
+
+def full_state_weights(vehicle: VehicleParams, gains: ControllerGains) -> tuple[np.ndarray, np.ndarray]:
+    """``(Q, R)`` for the 12-state model by Bryson's rule (eq. 51), Q scaled by ``q_r_scale``."""
+    lq = gains.lqr
+    tilt = vehicle.max_tilt_rad
+    rate = vehicle.max_body_rate_rad_s
+    x_max = np.concatenate(
+        [
+            lq.max_position_error_m,
+            lq.max_velocity_error_m_s,
+            [tilt, tilt, lq.max_yaw_error_rad],
+            [rate, rate, rate],
+        ]
+    )
+    Q = lq.q_r_scale * np.diag(1.0 / x_max**2)
+    R = np.diag(1.0 / input_limits(vehicle, gains) ** 2)
+    return Q, R
+
+
+def translational_weights(vehicle: VehicleParams, gains: ControllerGains) -> tuple[np.ndarray, np.ndarray]:
+    """``(Q, R)`` for the cascade's 6-state model: roll and pitch bounded by the tilt limit."""
+    lq = gains.lqr
+    x_max = np.concatenate([lq.max_position_error_m, lq.max_velocity_error_m_s])
+    Q = lq.q_r_scale * np.diag(1.0 / x_max**2)
+    tilt = gains.limits.max_tilt_rad
+    u1 = input_limits(vehicle, gains)[0]
+    R = np.diag(1.0 / np.array([tilt, tilt, u1]) ** 2)
+    return Q, R
+
+
+def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """``K = R^-1 B^T P`` with P from ``P A + A^T P + Q - P B R^-1 B^T P = 0`` (ARE, §IV-B)."""
+    P = scipy.linalg.solve_continuous_are(A, B, Q, R)
+    return np.linalg.solve(R, B.T @ P)
+
+
+def _heading_errors(ex, ey, ez, evx, evy, evz, cpsi, spsi):
+    """World errors rotated into the heading frame C: ``Rz(-psi) e``."""
+    return (
+        cpsi * ex + spsi * ey,
+        -spsi * ex + cpsi * ey,
+        ez,
+        cpsi * evx + spsi * evy,
+        -spsi * evx + cpsi * evy,
+        evz,
+    )
+
+
+class LQRController:
+    """Cascade LQR: position errors -> roll, pitch, thrust setpoints (eq. 38, 47-51)."""
+
+    name = "lqr"
+
+    def __init__(self, vehicle: VehicleParams, gains: ControllerGains) -> None:
+        lim = gains.limits
+        self.vehicle = vehicle
+        self.gains = gains
+        self.thrust_model = ThrustModel.from_config(gains.thrust_model)
+        A, B = translational_model(vehicle)
+        Q, R = translational_weights(vehicle, gains)
+        self.K = lqr_gain(A, B, Q, R)  # (3, 6): [roll, pitch, du1] from [e_c, e_c']
+        self._K = tuple(tuple(row) for row in self.K.tolist())
+        self._m = vehicle.mass_kg
+        self._g = vehicle.gravity_m_s2
+        self._tmin = lim.thrust_min_n
+        self._tmax = lim.thrust_max_n
+        self._max_tilt = lim.max_tilt_rad
+        self.hover_estimator = (
+            HoverThrustEstimator(gains.hover_estimator, vehicle.mass_kg, vehicle.gravity_m_s2)
+            if gains.hover_estimator.enabled
+            else None
+        )
+
+    def reset(self) -> None:
+        if self.hover_estimator is not None:
+            self.hover_estimator.reset()
+
+    def update(self, t_s: float, state: VehicleState, reference: FlatOutput) -> AttitudeThrust:
+        """``[roll, pitch, du1] = K (q_des - q)`` plus the flatness feed-forward."""
+        px, py, pz = state.position_enu_m.tolist()
+        vx, vy, vz = state.velocity_enu_m_s.tolist()
+        qw, qx, qy, qz = state.attitude_q_enu_flu.tolist()
+        rx, ry, rz = reference.position_m.tolist()
+        rvx, rvy, rvz = reference.velocity_m_s.tolist()
+        ax, ay, az = reference.acceleration_m_s2.tolist()
+        yaw = float(reference.yaw_rad)
+        est = self.hover_estimator
+        m = est.mass_kg if est is not None else self._m
+        g = self._g
+        cpsi, spsi = math.cos(yaw), math.sin(yaw)
+        e0, e1, e2, e3, e4, e5 = _heading_errors(rx - px, ry - py, rz - pz, rvx - vx, rvy - vy, rvz - vz, cpsi, spsi)
+        (k00, k01, k02, k03, k04, k05), (k10, k11, k12, k13, k14, k15), (k20, k21, k22, k23, k24, k25) = self._K
+        # Feed-forward from the reference acceleration (eq. 41-42), then the LQR correction.
+        roll = (ax * spsi - ay * cpsi) / g + k00 * e0 + k01 * e1 + k02 * e2 + k03 * e3 + k04 * e4 + k05 * e5
+        pitch = (ax * cpsi + ay * spsi) / g + k10 * e0 + k11 * e1 + k12 * e2 + k13 * e3 + k14 * e4 + k15 * e5
+        du1 = k20 * e0 + k21 * e1 + k22 * e2 + k23 * e3 + k24 * e4 + k25 * e5
+        roll, pitch, _ = limit_tilt_roll_pitch(roll, pitch, self._max_tilt)
+        u1 = (m * (az + g) + du1) / (math.cos(roll) * math.cos(pitch))
+        u1 = self._tmin if u1 < self._tmin else self._tmax if u1 > self._tmax else u1
+
+        try:
+            axes = flat_axes(ax, ay, az, cpsi, spsi, g)
+            jx, jy, jz = reference.jerk_m_s3.tolist()
+            sx, sy, sz = reference.snap_m_s4.tolist()
+            ff = flat_feedforward(
+                *axes, cpsi, spsi, jx, jy, jz, sx, sy, sz,
+                float(reference.yaw_rate_rad_s), float(reference.yaw_acceleration_rad_s2),
+            )  # fmt: skip
+        except ZeroDivisionError:
+            ff = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+
+        if est is not None:
+            est.update(t_s, vz, 1.0 - 2.0 * (qx * qx + qy * qy), u1)
+
+        return AttitudeThrust(
+            np.array(quat_from_euler_zyx(roll, pitch, yaw)),
+            np.array(ff[:3]),
+            np.array(ff[3:]),
+            u1,
+            self.thrust_model.newtons_to_normalized(u1),
+        )
+
+
+class LQRFullStateController:
+    """Full-state LQR, eq. (48): ``u = K (q_des - q) + u_ff`` for thrust and moments.
+
+    ``q_des`` is the flat state of the reference (eq. 9-21); ``u_ff`` its inputs
+    (eq. 10, 24), which at hover is eq. (48)'s ``[m g, 0, 0, 0]``. Angle errors
+    are wrapped (roll and yaw into [-pi, pi)). Thrust is kept in ``[eps, max]``.
+    """
+
+    name = "lqr_full"
+
+    def __init__(self, vehicle: VehicleParams, gains: ControllerGains) -> None:
+        lim = gains.limits
+        self.vehicle = vehicle
+        self.gains = gains
+        self.thrust_model = ThrustModel.from_config(gains.thrust_model)
+        A, B = hover_linearization(vehicle, 0.0)
+        Q, R = full_state_weights(vehicle, gains)
+        self.K = lqr_gain(A, B, Q, R)  # (4, 12)
+        self._K = tuple(tuple(row) for row in self.K.tolist())
+        self._J = tuple(tuple(row) for row in np.asarray(vehicle.inertia_kg_m2, dtype=float).tolist())
+        self._m = vehicle.mass_kg
+        self._g = vehicle.gravity_m_s2
+        self._tmin = lim.thrust_min_n
+        self._tmax = lim.thrust_max_n
+        self.hover_estimator = (
+            HoverThrustEstimator(gains.hover_estimator, vehicle.mass_kg, vehicle.gravity_m_s2)
+            if gains.hover_estimator.enabled
+            else None
+        )
+
+    def reset(self) -> None:
+        if self.hover_estimator is not None:
+            self.hover_estimator.reset()
+
+    def update(self, t_s: float, state: VehicleState, reference: FlatOutput) -> AttitudeThrust:
+        """Thrust and moments of eq. (48) about the reference's flat state."""
+        px, py, pz = state.position_enu_m.tolist()
+        vx, vy, vz = state.velocity_enu_m_s.tolist()
+        qw, qx, qy, qz = state.attitude_q_enu_flu.tolist()
+        w1, w2, w3 = state.omega_flu_rad_s.tolist()
+        rx, ry, rz = reference.position_m.tolist()
+        rvx, rvy, rvz = reference.velocity_m_s.tolist()
+        ax, ay, az = reference.acceleration_m_s2.tolist()
+        jx, jy, jz = reference.jerk_m_s3.tolist()
+        sx, sy, sz = reference.snap_m_s4.tolist()
+        yaw_d = float(reference.yaw_rad)
+        est = self.hover_estimator
+        m = est.mass_kg if est is not None else self._m
+        g = self._g
+        cpsi, spsi = math.cos(yaw_d), math.sin(yaw_d)
+
+        # Reference flat state: attitude (eq. 9-13), rates and accelerations (eq. 15-23).
+        b1x, b1y, b1z, b2x, b2y, b2z, b3x, b3y, b3z, tn = flat_axes(ax, ay, az, cpsi, spsi, g)
+        rw1, rw2, rw3, dw1, dw2, dw3 = flat_feedforward(
+            b1x, b1y, b1z, b2x, b2y, b2z, b3x, b3y, b3z, cpsi, spsi, tn, jx, jy, jz, sx, sy, sz,
+            float(reference.yaw_rate_rad_s), float(reference.yaw_acceleration_rad_s2),
+        )  # fmt: skip
+        roll_d = math.atan2(b2z, b3z)
+        pitch_d = -math.asin(max(-1.0, min(1.0, b1z)))
+        roll, pitch, yaw = euler_zyx_from_quat(qw, qx, qy, qz)
+
+        e = _heading_errors(rx - px, ry - py, rz - pz, rvx - vx, rvy - vy, rvz - vz, cpsi, spsi) + (
+            wrap_pi(roll_d - roll),
+            pitch_d - pitch,
+            wrap_pi(yaw_d - yaw),
+            rw1 - w1,
+            rw2 - w2,
+            rw3 - w3,
+        )
+        du = [
+            k0 * e[0] + k1 * e[1] + k2 * e[2] + k3 * e[3] + k4 * e[4] + k5 * e[5]
+            + k6 * e[6] + k7 * e[7] + k8 * e[8] + k9 * e[9] + k10 * e[10] + k11 * e[11]
+            for (k0, k1, k2, k3, k4, k5, k6, k7, k8, k9, k10, k11) in self._K
+        ]  # fmt: skip
+        u1 = m * tn + du[0]
+        u1 = self._tmin if u1 < self._tmin else self._tmax if u1 > self._tmax else u1
+        # eq. (24) feed-forward: J Omega_d' + Omega_d x J Omega_d.
+        (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = self._J
+        jw1 = j00 * rw1 + j01 * rw2 + j02 * rw3
+        jw2 = j10 * rw1 + j11 * rw2 + j12 * rw3
+        jw3 = j20 * rw1 + j21 * rw2 + j22 * rw3
+        m1 = du[1] + j00 * dw1 + j01 * dw2 + j02 * dw3 + rw2 * jw3 - rw3 * jw2
+        m2 = du[2] + j10 * dw1 + j11 * dw2 + j12 * dw3 + rw3 * jw1 - rw1 * jw3
+        m3 = du[3] + j20 * dw1 + j21 * dw2 + j22 * dw3 + rw1 * jw2 - rw2 * jw1
+
+        if est is not None:
+            est.update(t_s, vz, 1.0 - 2.0 * (qx * qx + qy * qy), u1)
+
+        return AttitudeThrust(
+            np.array(quat_from_rotmat(b1x, b2x, b3x, b1y, b2y, b3y, b1z, b2z, b3z)),
+            np.array((rw1, rw2, rw3)),
+            np.array((dw1, dw2, dw3)),
+            u1,
+            self.thrust_model.newtons_to_normalized(u1),
+            np.array((m1, m2, m3)),
+        )
