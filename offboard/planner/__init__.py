@@ -66,48 +66,45 @@ def plan(spec: dict[str, Any] | PlanningProblem, method: str = "euler-lagrange")
 
 def check_problem(problem: PlanningProblem, max_order: int) -> None:
     """Well-posedness of position (cubic null space) and yaw (linear null space)."""
+    if problem.quick_well_posed_position and problem.quick_well_posed_yaw:
+        return
     times = problem.times_s
     check_well_posed(times, problem.pin_mask(max_order), 4, "position", _POS_NAMES)
-    ymask, _ = problem.yaw_pins()
-    check_well_posed(times, ymask, 2, "yaw", _YAW_NAMES)
+    check_well_posed(times, problem.yaw_pins()[0], 2, "yaw", _YAW_NAMES)
 
 
 def solve(problem: PlanningProblem, method: str) -> Trajectory:
-    """Solve a problem whose vertex times are all given."""
-    times = problem.times_s
-    durations = np.diff(times)
+    """Solve a problem whose vertex times are all given (see :func:`plan`)."""
     if method == "euler-lagrange":
-        if any(4 in v.constraints for v in problem.vertices):
+        if problem.snap_pinned:
             raise PlanError("waypoints: snap can be pinned only with method qp or osqp (order >= 9)")
         check_problem(problem, 4)
-        return _closed_form(problem, times, durations)
+        return _closed_form(problem)
+    if method not in METHODS:
+        raise PlanError(f"method: {method!r} is not one of {', '.join(METHODS)}")
     check_problem(problem, 5)
     if method == "qp":
-        return _equality_qp(problem, times, durations)
+        return _equality_qp(problem, problem.times_s, problem.durations_s)
     from offboard.planner.osqp_qp import solve_osqp
 
     return solve_osqp(problem)
 
 
-def _closed_form(problem: PlanningProblem, times: np.ndarray, durations: np.ndarray) -> Trajectory:
+def _closed_form(problem: PlanningProblem) -> Trajectory:
+    durations = problem.durations_s
     mask, values = problem.pin_mask(4), problem.pin_values(4)
-    ymask, yvalues = problem.yaw_pins()
-    if durations.shape[0] == 1 and mask.all() and ymask.all():
+    if problem.fully_pinned_segment:
         # eq. (33) directly: one segment, full boundary conditions.
-        T = float(durations[0])
-        pos = solve_segment(T, values[0], values[1])[None]
-        yaw = solve_segment(T, yvalues[0], yvalues[1])[None]
-        return Trajectory(times, pos, yaw[..., 0], method="euler-lagrange", cost=None)
-    nodes, cost = solve_hermite(durations, mask, values)
-    ynodes, ycost = solve_hermite(durations, ymask, yvalues)
-    return Trajectory(
-        times,
-        hermite_coefficients(durations, nodes),
-        hermite_coefficients(durations, ynodes)[..., 0],
-        cost=float(cost.sum()),
-        yaw_cost=float(ycost[0]),
-        method="euler-lagrange",
-    )
+        pos = solve_segment(float(durations[0]), values[0], values[1])[None]
+    else:
+        nodes = solve_hermite(durations, mask, values, problem.cached("hermite-position", mask))
+        pos = hermite_coefficients(durations, nodes)
+    yaw = problem.constant_yaw_coeffs
+    if yaw is None:
+        ymask, yvalues = problem.yaw_pins()
+        ynodes = solve_hermite(durations, ymask, yvalues, problem.cached("hermite-yaw", ymask))
+        yaw = hermite_coefficients(durations, ynodes)[..., 0]
+    return Trajectory(problem.times_s, pos, yaw, method="euler-lagrange")
 
 
 def equality_qps(problem: PlanningProblem, durations: np.ndarray):

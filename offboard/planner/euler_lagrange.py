@@ -25,9 +25,10 @@ import numpy as np
 
 from offboard.planner.polynomial import hermite_cost_matrix, hermite_matrix_inverse
 
-__all__ = ["solve_segment", "solve_segments_batch", "solve_hermite", "hermite_coefficients", "hermite_cost_gradient"]
+__all__ = ["solve_segment", "solve_segments_batch", "solve_hermite", "HermiteStructure", "segment_costs", "hermite_coefficients", "hermite_cost_gradient"]
 
 _POW = {r: np.arange(r, dtype=float) for r in (2, 4)}
+_POW2 = {r: np.concatenate([p, p]) for r, p in _POW.items()}
 
 
 def _scales(durations_s: np.ndarray, r: int) -> np.ndarray:
@@ -48,8 +49,8 @@ def solve_segment(duration_s: float, start: np.ndarray, end: np.ndarray) -> np.n
         (2r, m) monomial coefficients in normalized time tau = t / T.
     """
     r = start.shape[0]
-    p = duration_s ** _POW[r]
-    return hermite_matrix_inverse(r) @ np.concatenate([start * p[:, None], end * p[:, None]])
+    s = duration_s ** _POW2[r]
+    return hermite_matrix_inverse(r) @ (np.concatenate((start, end)) * s[:, None])
 
 
 def solve_segments_batch(durations_s: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
@@ -60,50 +61,81 @@ def solve_segments_batch(durations_s: np.ndarray, start: np.ndarray, end: np.nda
     return hermite_matrix_inverse(r) @ bc
 
 
+class HermiteStructure:
+    """Index bookkeeping of :func:`solve_hermite` for one pin pattern, built once.
+
+    The global unknowns are the node derivatives, flattened node-major
+    (``i * r + k``). Segment i's cost matrix (2r x 2r) covers unknowns
+    ``i r .. i r + 2r - 1``; its entries are scattered straight into the two
+    blocks the solve needs, ``K_ff`` (free x free) and ``K_fp`` (free x pinned),
+    with precomputed flat indices (one ``bincount`` each), so no full K is built.
+    """
+
+    def __init__(self, mask: np.ndarray) -> None:
+        n_nodes, r = mask.shape
+        n = n_nodes - 1
+        pinned = mask.ravel()
+        self.r = r
+        self.free = np.flatnonzero(~pinned)
+        self.fixed = np.flatnonzero(pinned)
+        self.n_free, self.n_fixed = self.free.size, self.fixed.size
+        in_free = np.full(pinned.size, -1)
+        in_free[self.free] = np.arange(self.n_free)
+        in_fixed = np.full(pinned.size, -1)
+        in_fixed[self.fixed] = np.arange(self.n_fixed)
+        gi = (np.arange(n)[:, None, None] * r + np.arange(2 * r)[None, :, None]) + 0 * np.arange(2 * r)[None, None, :]
+        gj = (np.arange(n)[:, None, None] * r + np.arange(2 * r)[None, None, :]) + 0 * np.arange(2 * r)[None, :, None]
+        fi, fj, pj = in_free[gi].ravel(), in_free[gj].ravel(), in_fixed[gj].ravel()
+        ff = (fi >= 0) & (fj >= 0)
+        fp = (fi >= 0) & (pj >= 0)
+        self.sel_ff, self.idx_ff = np.flatnonzero(ff), fi[ff] * self.n_free + fj[ff]
+        self.sel_fp, self.idx_fp = np.flatnonzero(fp), fi[fp] * self.n_fixed + pj[fp]
+
+
 def solve_hermite(
-    durations_s: np.ndarray, mask: np.ndarray, values: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+    durations_s: np.ndarray, mask: np.ndarray, values: np.ndarray, structure: HermiteStructure | None = None
+) -> np.ndarray:
     """Optimal node derivatives of a chain of Euler-Lagrange segments.
 
     Args:
         durations_s: (n,) segment durations T_i, s.
         mask: (n + 1, r) True where derivative k at node i is pinned.
         values: (n + 1, r, m) pinned values in real units (ignored where free).
+        structure: ``HermiteStructure(mask)``, to reuse across calls with one pin pattern.
 
     Returns:
-        nodes: (n + 1, r, m) every node derivative, pinned or optimal.
-        cost: (m,) optimal cost of eq. (29) (r = 4) or eq. (30) (r = 2) per axis.
+        (n + 1, r, m) every node derivative, pinned or optimal; their cost per
+        segment and axis is :func:`segment_costs`.
 
     The caller checks well-posedness first (:func:`offboard.planner.spec.check_well_posed`);
     then ``K_ff`` is positive definite.
     """
-    n = durations_s.shape[0]
-    r = mask.shape[1]
+    st = structure or HermiteStructure(mask)
+    r = st.r
     m = values.shape[2]
-    s = _scales(durations_s, r)
-    w = durations_s ** (1.0 - 2.0 * r)
-    M = hermite_cost_matrix(r)[None] * (s[:, :, None] * s[:, None, :]) * w[:, None, None]
-    x = values.reshape((n + 1) * r, m).copy()
-    pinned = mask.ravel()
-    if pinned.all():
-        nodes = x.reshape(n + 1, r, m)
+    x = values.reshape(-1, m)
+    if st.n_free == 0:
+        nodes = values
     else:
-        K = np.zeros((n + 1, r, n + 1, r))
-        i = np.arange(n)
-        K[i, :, i, :] += M[:, :r, :r]
-        K[i + 1, :, i + 1, :] += M[:, r:, r:]
-        K[i, :, i + 1, :] += M[:, :r, r:]
-        K[i + 1, :, i, :] += M[:, r:, :r]
-        K = K.reshape((n + 1) * r, (n + 1) * r)
-        free = np.flatnonzero(~pinned)
-        fixed = np.flatnonzero(pinned)
-        K_ff = K[np.ix_(free, free)]
-        rhs = -K[np.ix_(free, fixed)] @ x[fixed]
-        x[free] = np.linalg.solve(K_ff, rhs)
-        nodes = x.reshape(n + 1, r, m)
-    e = np.concatenate([nodes[:-1], nodes[1:]], axis=1) * s[:, :, None]  # (n, 2r, m), tau units
-    cost = np.einsum("nim,nij,njm->m", e, hermite_cost_matrix(r)[None] * w[:, None, None], e)
-    return nodes, cost
+        # Segment cost T^(1-2r) (s d)^T H0 (s d) = (s~ d)^T H0 (s~ d), s~ = s T^(1/2 - r).
+        st_ = _scales(durations_s, r) * (durations_s ** (0.5 - r))[:, None]
+        M = (hermite_cost_matrix(r) * (st_[:, :, None] * st_[:, None, :])).ravel()
+        K_ff = np.bincount(st.idx_ff, M[st.sel_ff], st.n_free * st.n_free).reshape(st.n_free, st.n_free)
+        K_fp = np.bincount(st.idx_fp, M[st.sel_fp], st.n_free * st.n_fixed).reshape(st.n_free, st.n_fixed)
+        x_fixed = x[st.fixed]
+        full = np.empty_like(x)
+        full[st.fixed] = x_fixed
+        full[st.free] = np.linalg.solve(K_ff, -K_fp @ x_fixed)
+        nodes = full.reshape(values.shape)
+    return nodes
+
+
+def segment_costs(durations_s: np.ndarray, nodes: np.ndarray) -> np.ndarray:
+    """(n, m) cost of every segment per axis, from its node derivatives."""
+    r = nodes.shape[1]
+    e = np.concatenate([nodes[:-1], nodes[1:]], axis=1) * _scales(durations_s, r)[:, :, None]
+    w = durations_s ** (1.0 - 2.0 * r)
+    return np.einsum("nim,ij,njm->nm", e, hermite_cost_matrix(r), e) * w[:, None]
 
 
 def hermite_coefficients(durations_s: np.ndarray, nodes: np.ndarray) -> np.ndarray:

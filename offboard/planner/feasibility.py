@@ -168,44 +168,69 @@ class FeasibilityReport:
 
 # --- per-vehicle constants ---------------------------------------------------
 
+# Rows of the per-sample feature matrix built by _kernel (see there for definitions).
+_N, _COS_TILT, _F1, _F2, _X, _BETA_X, _Y, _Z, _W11, _W22, _W33, _W12, _W23, _W31 = range(14)
+_N_FEATURES = 14
+# Rows of the output matrix: w_i^2 (4), -w_i^2 (4), u1/m, -u1/m, |Omega|^2, -cos(tilt).
+_OUT_W_SQ = slice(0, 4)
+_OUT_NEG_W_SQ = slice(4, 8)
+_OUT_N, _OUT_NEG_N, _OUT_RATE_SQ, _OUT_NEG_COS_TILT = 8, 9, 10, 11
+
 
 @dataclass(frozen=True)
 class _VehicleConstants:
     """What the kernel needs of a vehicle, computed once.
 
-    ``rotor_map`` (10, 4) maps the features ``[u1/m, Omega'_1..3, Omega_1^2, Omega_2^2,
-    Omega_3^2, Omega_1 Omega_2, Omega_2 Omega_3, Omega_3 Omega_1]`` to ``w^2``: the moments
-    of eq. (24) are ``J Omega' + Omega x J Omega``, quadratic in Omega, and eq. (3) is
-    inverted with the mixer.
+    ``output_map`` (12, 14) maps the feature rows of :func:`_kernel` to the output
+    rows above. Omega' is linear in the features (eq. 22-23 and the derivative of
+    eq. 21); the moments of eq. (24), ``J Omega' + Omega x J Omega``, are linear in
+    Omega' and in the products Omega_i Omega_j; eq. (3) inverted with the mixer is
+    linear in u1 and the moments. So ``w^2`` is one matrix product away.
     """
 
     vehicle: VehicleParams
     limits: FeasibilityLimits
     gravity_m_s2: float
     mass_kg: float
-    rotor_map: np.ndarray
+    output_map: np.ndarray
 
 
 def _vehicle_constants(vehicle: VehicleParams) -> _VehicleConstants:
     J = np.asarray(vehicle.inertia_kg_m2, dtype=float)
     mixer_inv = np.linalg.inv(vehicle.mixer)  # (4 rotors, [u1, u2, u3, u4])
-    # (Omega x J Omega)_i = eps_ijk Omega_j J_kl Omega_l = Q[i, j, l] Omega_j Omega_l.
+
+    # Omega' = omega_dot_map @ features (the combinations documented in _kernel).
+    omega_dot_map = np.zeros((3, _N_FEATURES))
+    omega_dot_map[0, [_F1, _F2, _W23]] = (-1.0, -2.0, 1.0)
+    omega_dot_map[1, [_X, _W31]] = (1.0, 1.0)
+    omega_dot_map[2, [_BETA_X, _Y, _Z, _W12]] = (1.0, -2.0, 1.0, -1.0)
+
+    # (Omega x J Omega)_i = eps_ijk Omega_j J_kl Omega_l.
     levi_civita = np.zeros((3, 3, 3))
     for i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
         levi_civita[i, j, k], levi_civita[i, k, j] = 1.0, -1.0
     Q = np.einsum("ijk,kl->ijl", levi_civita, J)
-    pairs = ((0, 0), (1, 1), (2, 2), (0, 1), (1, 2), (2, 0))
-    quadratic = np.stack([Q[:, j, l] + (Q[:, l, j] if j != l else 0.0) for j, l in pairs], axis=1)  # (3, 6)
-    moments_map = np.concatenate([J, quadratic], axis=1)  # moments = moments_map @ features[1:]
-    rotor_map = np.empty((10, 4))
-    rotor_map[0] = vehicle.mass_kg * mixer_inv[:, 0]
-    rotor_map[1:] = (mixer_inv[:, 1:] @ moments_map).T
+    gyroscopic_map = np.zeros((3, _N_FEATURES))
+    for row, (j, l) in zip((_W11, _W22, _W33, _W12, _W23, _W31), ((0, 0), (1, 1), (2, 2), (0, 1), (1, 2), (2, 0))):
+        gyroscopic_map[:, row] = Q[:, j, l] + (Q[:, l, j] if j != l else 0.0)
+
+    moments_map = J @ omega_dot_map + gyroscopic_map  # eq. (24), (3, 14)
+    rotor_map = mixer_inv[:, 1:] @ moments_map  # eq. (3) inverted, (4, 14)
+    rotor_map[:, _N] += vehicle.mass_kg * mixer_inv[:, 0]
+
+    output_map = np.zeros((12, _N_FEATURES))
+    output_map[_OUT_W_SQ] = rotor_map
+    output_map[_OUT_NEG_W_SQ] = -rotor_map
+    output_map[_OUT_N, _N] = 1.0
+    output_map[_OUT_NEG_N, _N] = -1.0
+    output_map[_OUT_RATE_SQ, [_W11, _W22, _W33]] = 1.0
+    output_map[_OUT_NEG_COS_TILT, _COS_TILT] = -1.0
     return _VehicleConstants(
         vehicle=vehicle,
         limits=FeasibilityLimits.from_vehicle(vehicle),
         gravity_m_s2=vehicle.gravity_m_s2,
         mass_kg=vehicle.mass_kg,
-        rotor_map=rotor_map,
+        output_map=output_map,
     )
 
 
@@ -225,103 +250,105 @@ def _constants_for(vehicle: VehicleParams) -> _VehicleConstants:
 # --- the kernel ----------------------------------------------------------------
 
 
-def _kernel(flat: FlatOutput, consts: _VehicleConstants):
-    """Per-sample thrust/m, cos(tilt), |Omega|^2 and w^2 for N samples.
+def _kernel(flat: FlatOutput, consts: _VehicleConstants) -> np.ndarray:
+    """The output rows (12, N) for N samples: w^2, -w^2, u1/m, -u1/m, |Omega|^2, -cos(tilt).
 
-    Returns ``(thrust_per_mass, cos_tilt, rate_sq, rotor_speed_sq)``: (N,), (N,), (N,)
-    and (N, 4). The algebra is eq. (9-24) written in the heading frame C (module
-    docstring); :func:`offboard.planner.flatness.flat_to_state` is the readable
-    reference it is tested against.
+    The algebra is eq. (9-24) in the heading frame C (module docstring), with n = u1/m,
+    rho = |c2 x (r'' + g a3)|, beta = b / rho, T' = u1'/m:
+
+    * ``Omega1 = (b (a jx + c jz) - rho^2 jy) / (n^2 rho)``, ``Omega2 = (c jx - a jz) / (n rho)``
+      (eq. 18-19), ``Omega3 = beta Omega2 + psi' c n / rho^2`` (eq. 21, vector form);
+    * ``Omega1' = Omega2 Omega3 - (b2 . s) / n - 2 (T'/n) Omega1`` and
+      ``Omega2' = (b1 . s) / n - 2 (T'/n) Omega2 - Omega3 Omega1`` (eq. 22-23, s = snap);
+    * ``Omega3' = beta (Omega2' - Omega3 Omega1) - Omega1 Omega2
+      - 2 psi' (a / rho) (Omega2 + beta Omega3) + psi'' c n / rho^2`` (derivative of eq. 21).
+
+    These are split into the feature rows ``_F1 .. _W31`` so that every sum and constant
+    factor is absorbed by the fixed ``output_map``.
+    :func:`offboard.planner.flatness.flat_to_state` is the readable reference.
     """
-    acc = np.asarray(flat.acceleration_m_s2, dtype=float)
-    if acc.ndim == 1:  # a single sample
-        flat = _as_one_sample_batch(flat)
-        acc = flat.acceleration_m_s2
-    jerk = np.asarray(flat.jerk_m_s3, dtype=float).T.copy()  # (3, N), rows contiguous
-    snap = np.asarray(flat.snap_m_s4, dtype=float).T.copy()
+    acc = flat.acceleration_m_s2
+    jerk = flat.jerk_m_s3
+    snap = flat.snap_m_s4
     psi = flat.yaw_rad
     dpsi = flat.yaw_rate_rad_s
     ddpsi = flat.yaw_acceleration_rad_s2
-    cpsi, spsi = np.cos(psi), np.sin(psi)
+    cpsi = np.cos(psi)
+    spsi = np.sin(psi)
 
     # Thrust vector per unit mass, r'' + g a3, in C coordinates (eq. 9-10).
-    ax, ay = acc[:, 0], acc[:, 1]
+    ax = acc[:, 0]
+    ay = acc[:, 1]
     a = cpsi * ax + spsi * ay
     b = cpsi * ay - spsi * ax
     c = acc[:, 2] + consts.gravity_m_s2
     rho_sq = a * a + c * c
-    n = np.sqrt(rho_sq + b * b)  # u1 / m
+    n_sq = rho_sq + b * b
+    n = np.sqrt(n_sq)  # u1 / m
     rho = np.sqrt(rho_sq)  # |c2 x (r'' + g a3)|, eq. (11); rho <= n
     if np.minimum.reduce(rho) < _SINGULAR_M_S2:
         # b3 parallel to c2, or free fall (then also n = 0): floor the divisors.
-        # In free fall everything below comes out 0 (tilt 0, no rates).
+        # In free fall every feature but n comes out 0 (tilt 0, no rates).
+        free_fall = n < _SINGULAR_M_S2
         rho = np.maximum(rho, _SINGULAR_M_S2)
         n_div = np.maximum(n, _SINGULAR_M_S2)
-        c_div = np.where(n < _SINGULAR_M_S2, _SINGULAR_M_S2, c)
+        c_div = np.where(free_fall, _SINGULAR_M_S2, c)
     else:
-        n_div, c_div = n, c
+        n_div = n
+        c_div = c
     inv_n = 1.0 / n_div
     inv_rho = 1.0 / rho
     inv_n_rho = inv_n * inv_rho
+    inv_n2_rho = inv_n_rho * inv_n
     cos_tilt = c_div * inv_n  # b3 . a3
 
     # Jerk and snap in C coordinates.
-    jx = cpsi * jerk[0] + spsi * jerk[1]
-    jy = cpsi * jerk[1] - spsi * jerk[0]
-    jz = jerk[2]
-    sx = cpsi * snap[0] + spsi * snap[1]
-    sy = cpsi * snap[1] - spsi * snap[0]
-    sz = snap[2]
+    jx0 = jerk[:, 0]
+    jy0 = jerk[:, 1]
+    jz = jerk[:, 2]
+    sx0 = snap[:, 0]
+    sy0 = snap[:, 1]
+    sz = snap[:, 2]
+    jx = cpsi * jx0 + spsi * jy0
+    jy = cpsi * jy0 - spsi * jx0
+    sx = cpsi * sx0 + spsi * sy0
+    sy = cpsi * sy0 - spsi * sx0
 
-    # eq. (16): (u1'/m) = b3 . r'''; eq. (18-19): Omega1 = -b2 . r''' m/u1, Omega2 = b1 . r''' m/u1.
+    # eq. (16, 18, 19): T'/n and the first two body rates.
     p = a * jx + c * jz
-    thrust_rate = (p + b * jy) * inv_n
-    w1 = (b * p - rho_sq * jy) * (inv_n_rho * inv_n)
+    thrust_rate_n = (p + b * jy) * (inv_n * inv_n)
+    w1 = (b * p - rho_sq * jy) * inv_n2_rho
     w2 = (c * jx - a * jz) * inv_n_rho
-    # eq. (21), vector form: Omega3 rho = Omega2 b + psi' c n / rho.
+    # eq. (21), vector form.
     beta = b * inv_rho
-    cn_rho = c * n_div * inv_rho
-    w3 = w2 * beta + dpsi * cn_rho * inv_rho
+    cn_rho_sq = c * n_div * (inv_rho * inv_rho)
+    w3 = w2 * beta + dpsi * cn_rho_sq
+    w3w1 = w3 * w1
 
-    features = np.empty((10, n.shape[0]))
-    features[0] = n
-    w1w1 = np.multiply(w1, w1, out=features[4])
-    w2w2 = np.multiply(w2, w2, out=features[5])
-    w3w3 = np.multiply(w3, w3, out=features[6])
-    w1w2 = np.multiply(w1, w2, out=features[7])
-    w2w3 = np.multiply(w2, w3, out=features[8])
-    w3w1 = np.multiply(w3, w1, out=features[9])
-    rate_sq = w1w1 + w2w2 + w3w3
-
-    # eq. (22-23) in body coordinates: b1 . r'''' and b2 . r'''' give Omega1', Omega2'.
-    q = a * sx + c * sz
-    snap_b1 = (c * sx - a * sz) * inv_rho
-    snap_b2 = (rho_sq * sy - b * q) * inv_n_rho
-    two_thrust_rate = thrust_rate + thrust_rate
-    features[1] = w2w3 - (snap_b2 + two_thrust_rate * w1) * inv_n
-    dw2 = (snap_b1 - two_thrust_rate * w2) * inv_n - w3w1
-    features[2] = dw2
-    # Time derivative of the eq. (21) identity, simplified in C coordinates.
-    features[3] = (
-        beta * (dw2 - w3w1) - w1w2 - (dpsi + dpsi) * (a * inv_rho) * (w2 + w3 * beta) + ddpsi * cn_rho * inv_rho
+    # eq. (22-23): snap along b1 and b2, divided by n.
+    snap_b1_n = (c * sx - a * sz) * inv_n_rho
+    snap_b2_n = (rho_sq * sy - b * (a * sx + c * sz)) * inv_n2_rho
+    two_thrust_rate_n = thrust_rate_n + thrust_rate_n
+    x = snap_b1_n - two_thrust_rate_n * w2 - (w3w1 + w3w1)  # Omega2' - Omega3 Omega1
+    features = np.array(
+        (
+            n,
+            cos_tilt,
+            snap_b2_n,  # _F1
+            thrust_rate_n * w1,  # _F2
+            x,  # _X
+            beta * x,  # _BETA_X
+            dpsi * (a * inv_rho) * (w2 + w3 * beta),  # _Y
+            ddpsi * cn_rho_sq,  # _Z
+            w1 * w1,
+            w2 * w2,
+            w3 * w3,
+            w1 * w2,
+            w2 * w3,
+            w3w1,
+        )
     )
-
-    rotor_speed_sq = consts.rotor_map.T @ features  # (4, N), eq. (24) and (3)
-    return n, cos_tilt, rate_sq, rotor_speed_sq
-
-
-def _as_one_sample_batch(flat: FlatOutput) -> FlatOutput:
-    return FlatOutput(
-        np.atleast_1d(np.asarray(flat.t_s, dtype=float)),
-        *(np.atleast_2d(np.asarray(v, dtype=float)) for v in (
-            flat.position_m, flat.velocity_m_s, flat.acceleration_m_s2, flat.jerk_m_s3, flat.snap_m_s4)),
-        *(np.atleast_1d(np.asarray(v, dtype=float)) for v in (
-            flat.yaw_rad, flat.yaw_rate_rad_s, flat.yaw_acceleration_rad_s2)),
-    )
-
-
-def _signed_sqrt(x: float) -> float:
-    return math.copysign(math.sqrt(abs(x)), x) if x == x else x
+    return consts.output_map @ features
 
 
 def check_feasibility(
@@ -333,50 +360,71 @@ def check_feasibility(
     """Check N samples of a flat-output trajectory against thrust, tilt, rate and rotor limits.
 
     Args:
-        flat: the samples: ``t_s`` (N,), vectors (N, 3) ENU, yaw terms (N,) or scalars.
+        flat: the samples: ``t_s`` (N,), vectors (N, 3) ENU, yaw terms (N,) or scalars
+            (a single sample with (3,) vectors is accepted too).
         vehicle: mass, inertia, gravity and mixer (eq. 3-5).
         limits: bounds to check; ``None`` takes them from ``vehicle``
             (:meth:`FeasibilityLimits.from_vehicle`).
 
     Returns:
         The verdict, the first violation of each quantity and the extremes seen. A
-        non-finite sample counts as a violation of every quantity it makes NaN.
+        non-finite sample violates every quantity it makes NaN; it never raises.
     """
     consts = _constants_for(vehicle)
     if limits is None:
         limits = consts.limits
-    thrust_per_mass, cos_tilt, rate_sq, rotor_speed_sq = _kernel(flat, consts)
+    if np.ndim(flat.acceleration_m_s2) != 2:
+        flat = _as_batch(flat)
+    out = _kernel(flat, consts)
+    (
+        max_w_sq_1, max_w_sq_2, max_w_sq_3, max_w_sq_4,
+        neg_min_w_sq_1, neg_min_w_sq_2, neg_min_w_sq_3, neg_min_w_sq_4,
+        max_n, neg_min_n, max_rate_sq, neg_min_cos_tilt,
+    ) = np.maximum.reduce(out, axis=1).tolist()  # fmt: skip
+    max_w_sq = max(max_w_sq_1, max_w_sq_2, max_w_sq_3, max_w_sq_4)
+    min_w_sq = -max(neg_min_w_sq_1, neg_min_w_sq_2, neg_min_w_sq_3, neg_min_w_sq_4)
+    # Python's max() does not propagate NaN; the reduction above did, so look again.
+    if max_w_sq_1 != max_w_sq_1 or max_w_sq_2 != max_w_sq_2 or max_w_sq_3 != max_w_sq_3 or max_w_sq_4 != max_w_sq_4:
+        max_w_sq = min_w_sq = math.nan
     m = consts.mass_kg
-
-    max_thrust = m * float(np.maximum.reduce(thrust_per_mass))
-    min_thrust = m * float(np.minimum.reduce(thrust_per_mass))
-    min_cos_tilt = float(np.minimum.reduce(cos_tilt))
-    max_rate_sq = float(np.maximum.reduce(rate_sq))
-    max_w_sq = float(rotor_speed_sq.max())
-    min_w_sq = float(rotor_speed_sq.min())
-    # max over samples of the NaN-propagating reductions above: NaN fails every test below.
-    max_tilt = math.acos(max(-1.0, min(1.0, min_cos_tilt))) if min_cos_tilt == min_cos_tilt else math.nan
-    report = dict(
-        max_thrust_n=max_thrust,
-        min_thrust_n=min_thrust,
-        max_tilt_rad=max_tilt,
-        max_body_rate_rad_s=math.sqrt(max_rate_sq) if max_rate_sq == max_rate_sq else math.nan,
-        max_rotor_speed_rad_s=_signed_sqrt(max_w_sq),
-        min_rotor_speed_rad_s=_signed_sqrt(min_w_sq),
-        limits=limits,
-    )
-    ok = (
+    max_thrust = m * max_n
+    min_thrust = -m * neg_min_n
+    max_tilt = math.acos(max(-1.0, min(1.0, -neg_min_cos_tilt))) if neg_min_cos_tilt == neg_min_cos_tilt else math.nan
+    feasible = (
         limits.thrust_min_n <= min_thrust
         and max_thrust <= limits.thrust_max_n
         and max_tilt <= limits.max_tilt_rad
-        and max_rate_sq <= limits.max_body_rate_rad_s**2
-        and limits.rotor_speed_min_rad_s**2 <= min_w_sq
-        and max_w_sq <= limits.rotor_speed_max_rad_s**2
+        and max_rate_sq <= limits.max_body_rate_rad_s * limits.max_body_rate_rad_s
+        and limits.rotor_speed_min_rad_s * limits.rotor_speed_min_rad_s <= min_w_sq
+        and max_w_sq <= limits.rotor_speed_max_rad_s * limits.rotor_speed_max_rad_s
     )
-    if ok:
-        return FeasibilityReport(feasible=True, violations=(), **report)
-    violations = _locate_violations(flat, m, limits, thrust_per_mass, cos_tilt, rate_sq, rotor_speed_sq)
-    return FeasibilityReport(feasible=False, violations=violations, **report)
+    return FeasibilityReport(
+        feasible,
+        () if feasible else _locate_violations(flat.t_s, m, limits, out),
+        max_thrust,
+        min_thrust,
+        max_tilt,
+        math.sqrt(max_rate_sq) if max_rate_sq >= 0.0 else math.nan,
+        _signed_sqrt(max_w_sq),
+        _signed_sqrt(min_w_sq),
+        limits,
+    )
+
+
+def _as_batch(flat: FlatOutput) -> FlatOutput:
+    """A single-sample FlatOutput ((3,) vectors) as a batch of one."""
+    vectors = (flat.position_m, flat.velocity_m_s, flat.acceleration_m_s2, flat.jerk_m_s3, flat.snap_m_s4)
+    scalars = (flat.yaw_rad, flat.yaw_rate_rad_s, flat.yaw_acceleration_rad_s2)
+    return FlatOutput(
+        np.atleast_1d(np.asarray(flat.t_s, dtype=float)),
+        *(np.atleast_2d(np.asarray(v, dtype=float)) for v in vectors),
+        *(np.atleast_1d(np.asarray(v, dtype=float)) for v in scalars),
+    )
+
+
+def _signed_sqrt(x: float) -> float:
+    """``sign(x) sqrt(|x|)``; NaN stays NaN."""
+    return math.copysign(math.sqrt(abs(x)), x) if x == x else x
 
 
 def _first_index(bad: np.ndarray) -> int | None:
@@ -386,44 +434,42 @@ def _first_index(bad: np.ndarray) -> int | None:
 
 
 def _locate_violations(
-    flat: FlatOutput,
+    t_s: float | np.ndarray,
     mass_kg: float,
     limits: FeasibilityLimits,
-    thrust_per_mass: np.ndarray,
-    cos_tilt: np.ndarray,
-    rate_sq: np.ndarray,
-    rotor_speed_sq: np.ndarray,
+    out: np.ndarray,
 ) -> tuple[Violation, ...]:
     """The first violation of each quantity (the slow path, only for infeasible plans)."""
-    n = thrust_per_mass.shape[0]
-    t_s = np.broadcast_to(np.asarray(flat.t_s, dtype=float), (n,))
-    out: list[Violation] = []
+    n = out.shape[1]
+    t_s = np.broadcast_to(np.asarray(t_s, dtype=float), (n,))
+    violations: list[Violation] = []
 
-    thrust = mass_kg * thrust_per_mass
-    low = ~(thrust >= limits.thrust_min_n)
-    high = ~(thrust <= limits.thrust_max_n) & ~low
-    i = _first_index(low | high)
+    thrust = mass_kg * out[_OUT_N]
+    low = ~(thrust >= limits.thrust_min_n)  # NaN counts as low
+    i = _first_index(low | (thrust > limits.thrust_max_n))
     if i is not None:
         limit = limits.thrust_min_n if low[i] else limits.thrust_max_n
-        out.append(Violation(float(t_s[i]), "thrust", float(thrust[i]), limit, "N"))
+        violations.append(Violation(float(t_s[i]), "thrust", float(thrust[i]), limit, "N"))
 
-    tilt = np.arccos(np.clip(cos_tilt, -1.0, 1.0))
-    tilt[np.isnan(cos_tilt)] = np.nan
+    cos_tilt = -out[_OUT_NEG_COS_TILT]
+    tilt = np.arccos(np.clip(cos_tilt, -1.0, 1.0))  # clip keeps NaN
     i = _first_index(~(tilt <= limits.max_tilt_rad))
     if i is not None:
-        out.append(Violation(float(t_s[i]), "tilt", float(tilt[i]), limits.max_tilt_rad, "rad"))
+        violations.append(Violation(float(t_s[i]), "tilt", float(tilt[i]), limits.max_tilt_rad, "rad"))
 
-    rate = np.sqrt(rate_sq)
+    rate = np.sqrt(np.maximum(out[_OUT_RATE_SQ], 0.0))
     i = _first_index(~(rate <= limits.max_body_rate_rad_s))
     if i is not None:
-        out.append(Violation(float(t_s[i]), "body rate", float(rate[i]), limits.max_body_rate_rad_s, "rad/s"))
+        violations.append(Violation(float(t_s[i]), "body rate", float(rate[i]), limits.max_body_rate_rad_s, "rad/s"))
 
-    w_min_sq, w_max_sq = limits.rotor_speed_min_rad_s**2, limits.rotor_speed_max_rad_s**2
-    bad_rotor = ~((rotor_speed_sq >= w_min_sq) & (rotor_speed_sq <= w_max_sq))  # (4, N)
+    w_sq = out[_OUT_W_SQ]  # (4, N)
+    w_min_sq = limits.rotor_speed_min_rad_s * limits.rotor_speed_min_rad_s
+    w_max_sq = limits.rotor_speed_max_rad_s * limits.rotor_speed_max_rad_s
+    bad_rotor = ~((w_sq >= w_min_sq) & (w_sq <= w_max_sq))
     i = _first_index(bad_rotor.any(axis=0))
     if i is not None:
         rotor = int(np.argmax(bad_rotor[:, i]))
-        w_sq = float(rotor_speed_sq[rotor, i])
-        limit = limits.rotor_speed_min_rad_s if w_sq < w_min_sq else limits.rotor_speed_max_rad_s
-        out.append(Violation(float(t_s[i]), "rotor speed", _signed_sqrt(w_sq), limit, "rad/s", rotor))
-    return tuple(out)
+        value = float(w_sq[rotor, i])
+        limit = limits.rotor_speed_max_rad_s if value > w_max_sq else limits.rotor_speed_min_rad_s
+        violations.append(Violation(float(t_s[i]), "rotor speed", _signed_sqrt(value), limit, "rad/s", rotor))
+    return tuple(violations)

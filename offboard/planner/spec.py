@@ -115,15 +115,76 @@ class PlanningProblem:
     vehicle: str = "hummingbird"
     time_allocation: TimeAllocation = field(default_factory=TimeAllocation)
 
+    def __post_init__(self) -> None:
+        # Array forms of the vertices, built once: the solvers read only these.
+        n = len(self.vertices)
+        times = None if any(v.time_s is None for v in self.vertices) else np.array([v.time_s for v in self.vertices])
+        mask = np.zeros((n, 5), dtype=bool)
+        values = np.zeros((n, 5, 3))
+        ymask = np.zeros((n, 2), dtype=bool)
+        yvalues = np.zeros((n, 2, 1))
+        for i, v in enumerate(self.vertices):
+            for k, val in v.constraints.items():
+                mask[i, k] = True
+                values[i, k] = val
+            for k, val in v.yaw_constraints.items():
+                ymask[i, k] = True
+                yvalues[i, k, 0] = val
+        for a in (mask, values, ymask, yvalues):
+            a.setflags(write=False)
+        object.__setattr__(self, "_times", times)
+        object.__setattr__(self, "_pins", (mask, values, ymask, yvalues))
+        object.__setattr__(self, "_cache", {})
+        object.__setattr__(self, "_durations", None if times is None else times[1:] - times[:-1])
+        # Facts of the pin pattern the solvers branch on, decided once here.
+        object.__setattr__(self, "snap_pinned", bool(mask[:, 4].any()))
+        object.__setattr__(self, "fully_pinned_segment", n == 2 and bool(mask[:, :4].all()))
+        object.__setattr__(
+            self, "quick_well_posed_position", self.quick_well_posed(mask[:, :4], 4) or self.quick_well_posed(mask, 4)
+        )
+        object.__setattr__(self, "quick_well_posed_yaw", self.quick_well_posed(ymask, 2))
+        # Yaw pinned only to one value with zero rates: that constant is optimal (cost 0).
+        given = yvalues[ymask[:, 0], 0, 0]
+        constant = bool(np.all(yvalues[ymask[:, 1], 1, 0] == 0.0)) and given.size > 0 and bool(np.all(given == given[0]))
+        yaw_coeffs = None
+        if constant and n > 1:
+            yaw_coeffs = np.zeros((n - 1, 4))
+            yaw_coeffs[:, 0] = given[0]
+            yaw_coeffs.setflags(write=False)
+        object.__setattr__(self, "constant_yaw_coeffs", yaw_coeffs)
+
+    @property
+    def durations_s(self) -> np.ndarray:
+        """(n_vertices - 1,) segment durations, s."""
+        if self._durations is None:
+            raise PlanError("waypoints: times are not all given; allocate them first")
+        return self._durations
+
+    def cached(self, key: str, mask: np.ndarray):
+        """Solver bookkeeping for a pin pattern (index arrays), built once per problem."""
+        st = self._cache.get(key)
+        if st is None:
+            from offboard.planner.euler_lagrange import HermiteStructure
+
+            st = self._cache[key] = HermiteStructure(mask)
+        return st
+
+    @staticmethod
+    def quick_well_posed(mask: np.ndarray, n_null: int) -> bool:
+        """Sufficient, time-independent well-posedness (see :func:`check_well_posed`)."""
+        half = n_null // 2
+        return bool((mask[0, :half].all() and mask[-1, :half].all()) or mask[:, :n_null].all(axis=1).any())
+
     @property
     def needs_time_allocation(self) -> bool:
-        return any(v.time_s is None for v in self.vertices)
+        return self._times is None
 
     @property
     def times_s(self) -> np.ndarray:
-        if self.needs_time_allocation:
+        """(n_vertices,) vertex times, s."""
+        if self._times is None:
             raise PlanError("waypoints: times are not all given; allocate them first")
-        return np.array([v.time_s for v in self.vertices])
+        return self._times
 
     def with_times(self, times_s: np.ndarray) -> "PlanningProblem":
         """The same problem with every vertex time set (used by time allocation)."""
@@ -134,27 +195,15 @@ class PlanningProblem:
 
     def pin_mask(self, n_orders: int) -> np.ndarray:
         """(n_vertices, n_orders) bool: which position derivatives are pinned where."""
-        return np.array([[k in v.constraints for k in range(n_orders)] for v in self.vertices])
+        return self._pins[0][:, :n_orders]
 
     def pin_values(self, n_orders: int) -> np.ndarray:
-        """(n_vertices, n_orders, 3) pinned values (0 where free)."""
-        out = np.zeros((len(self.vertices), n_orders, 3))
-        for i, v in enumerate(self.vertices):
-            for k, val in v.constraints.items():
-                if k < n_orders:
-                    out[i, k] = val
-        return out
+        """(n_vertices, n_orders, 3) pinned values, real units (0 where free)."""
+        return self._pins[1][:, :n_orders]
 
     def yaw_pins(self) -> tuple[np.ndarray, np.ndarray]:
         """(mask (n, 2), values (n, 2, 1)) for yaw and yaw rate."""
-        n = len(self.vertices)
-        mask = np.zeros((n, 2), dtype=bool)
-        vals = np.zeros((n, 2, 1))
-        for i, v in enumerate(self.vertices):
-            for k, val in v.yaw_constraints.items():
-                mask[i, k] = True
-                vals[i, k, 0] = val
-        return mask, vals
+        return self._pins[2], self._pins[3]
 
 
 def _vec(w: dict, key: str, where: str) -> np.ndarray:
@@ -314,6 +363,12 @@ def check_well_posed(times_s: np.ndarray, mask: np.ndarray, n_null: int, what: s
     no such polynomial other than 0 vanishes on every pinned (time, order) pair,
     i.e. iff the pinned rows of the degree ``n_null - 1`` basis have full rank.
     """
+    # Quick sufficient condition: Hermite interpolation at the two ends (value and
+    # derivatives 1..n_null/2 - 1 at both) always determines the polynomial.
+    # So does a full Taylor expansion at any one vertex.
+    half = n_null // 2
+    if (mask[0, :half].all() and mask[-1, :half].all()) or mask[:, :n_null].all(axis=1).any():
+        return
     t0, span = times_s[0], max(times_s[-1] - times_s[0], 1e-9)
     rows = []
     for i, t in enumerate(times_s):

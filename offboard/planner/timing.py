@@ -27,7 +27,7 @@ import numpy as np
 import scipy.optimize
 
 from offboard.config import VehicleParams
-from offboard.planner.euler_lagrange import hermite_cost_gradient, solve_hermite
+from offboard.planner.euler_lagrange import hermite_cost_gradient, segment_costs, solve_hermite
 from offboard.planner.spec import PlanError, PlanningProblem
 from offboard.planner.trajectory import Trajectory
 
@@ -48,10 +48,11 @@ def cost_and_gradient(problem: PlanningProblem, durations_s: np.ndarray) -> tupl
     """
     mask, values = problem.pin_mask(4), problem.pin_values(4)
     ymask, yvalues = problem.yaw_pins()
-    nodes, cost = solve_hermite(durations_s, mask, values)
-    ynodes, ycost = solve_hermite(durations_s, ymask, yvalues)
+    nodes = solve_hermite(durations_s, mask, values, problem.cached("hermite-position", mask))
+    ynodes = solve_hermite(durations_s, ymask, yvalues, problem.cached("hermite-yaw", ymask))
+    cost = segment_costs(durations_s, nodes).sum() + segment_costs(durations_s, ynodes).sum()
     grad = hermite_cost_gradient(durations_s, nodes) + hermite_cost_gradient(durations_s, ynodes)
-    return float(cost.sum() + ycost.sum()), grad
+    return float(cost), grad
 
 
 def allocate_times(problem: PlanningProblem, weight: float | None = None) -> PlanningProblem:
