@@ -33,11 +33,13 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 import zenoh
 
+from offboard.config import ConfigError, Table, load_toml, resolve_config
 from offboard.frames import quat_multiply
 from offboard.types import Pose
 from offboard.wire import (
@@ -58,7 +60,14 @@ from offboard.zenoh_config import (
     sim_alive_key,
 )
 
-__all__ = ["MocapOptions", "Measurement", "MocapModel", "MocapPublisher", "MocapPublisherStats"]
+__all__ = [
+    "MocapOptions",
+    "load_mocap_options",
+    "Measurement",
+    "MocapModel",
+    "MocapPublisher",
+    "MocapPublisherStats",
+]
 
 _FORMATS = ("binary", "ros2", "both")
 # Tick times are sums of float steps; a capture due at 0.005 must fire on a tick at 0.004999999.
@@ -108,6 +117,39 @@ class MocapOptions:
                 raise ValueError(f"MocapOptions.{name} = {v} must be in [0, 1]")
         if self.format not in _FORMATS:
             raise ValueError(f"MocapOptions.format = {self.format!r} must be one of {', '.join(_FORMATS)}")
+
+
+def load_mocap_options(
+    name_or_path: str | Path, *, ros2: Ros2Settings | None = None, seed: int | None = None
+) -> MocapOptions:
+    """Read :class:`MocapOptions` from a TOML file (a path, or a name in ``configs/mocap/``).
+
+    Keys are the field names of :class:`MocapOptions` (``rate_hz``, ``latency_s``,
+    ``position_noise_std_m``, ...), all optional; unknown keys fail. ``ros2`` (usually
+    from the Zenoh config) and ``seed`` (usually from the command line) override the file.
+    """
+    path = resolve_config(name_or_path, "mocap")
+    t = Table(load_toml(path), str(path))
+    d = MocapOptions()
+    file_seed = t.integer("seed", d.seed)
+    try:
+        options = MocapOptions(
+            rate_hz=t.number("rate_hz", d.rate_hz, lo=0.0, lo_open=True, hi=10_000.0),
+            latency_s=t.number("latency_s", d.latency_s, lo=0.0, hi=10.0),
+            position_noise_std_m=t.number("position_noise_std_m", d.position_noise_std_m, lo=0.0),
+            attitude_noise_std_rad=t.number("attitude_noise_std_rad", d.attitude_noise_std_rad, lo=0.0),
+            dropout_probability=t.number("dropout_probability", d.dropout_probability, lo=0.0, hi=1.0),
+            dropout_as_nan=t.boolean("dropout_as_nan", d.dropout_as_nan),
+            outlier_probability=t.number("outlier_probability", d.outlier_probability, lo=0.0, hi=1.0),
+            outlier_magnitude_m=t.number("outlier_magnitude_m", d.outlier_magnitude_m, lo=0.0),
+            seed=seed if seed is not None else file_seed,
+            format=t.string("format", d.format, choices=_FORMATS),
+            ros2=ros2 if ros2 is not None else d.ros2,
+        )
+    except ValueError as e:
+        raise ConfigError(f"{path}: {e}") from None
+    t.reject_unknown()
+    return options
 
 
 class Measurement(NamedTuple):

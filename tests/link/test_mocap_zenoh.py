@@ -39,7 +39,7 @@ from offboard.zenoh_config import (
     sim_alive_key,
 )
 from sitl_stub import zenoh_io
-from sitl_stub.mocap import MocapModel, MocapOptions, MocapPublisher
+from sitl_stub.mocap import MocapModel, MocapOptions, MocapPublisher, load_mocap_options
 
 TIMEOUT_S = 10.0  # bound on every wait; the tests normally finish far sooner
 VEHICLE = "cf1"
@@ -427,3 +427,19 @@ def test_a_listen_port_in_use_fails_loudly():
             open_session(listener)
     finally:
         first.close()
+
+
+def test_mocap_options_file(tmp_path):
+    f = tmp_path / "vicon.toml"
+    f.write_text("rate_hz = 100.0\nlatency_s = 0.008\nposition_noise_std_m = 0.0005\nformat = 'both'\nseed = 4\n")
+    o = load_mocap_options(f)
+    assert (o.rate_hz, o.latency_s, o.position_noise_std_m, o.format, o.seed) == (100.0, 0.008, 0.0005, "both", 4)
+    assert load_mocap_options(f, seed=9).seed == 9
+    f.write_text("rate_hz = 100.0\nlatncy_s = 0.008\n")
+    with pytest.raises(ConfigError, match="latncy_s: unknown key"):
+        load_mocap_options(f)
+    f.write_text("dropout_probability = 1.5\n")
+    with pytest.raises(ConfigError, match="dropout_probability"):
+        load_mocap_options(f)
+    with pytest.raises(ValueError, match="rate_hz"):
+        MocapOptions(rate_hz=0.0)
