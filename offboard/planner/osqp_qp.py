@@ -132,7 +132,7 @@ def solve_osqp(problem: PlanningProblem) -> Trajectory:
     # far fewer iterations than with equality rows, and pins hold exactly.
     x_p, Z, Hr = null_space_form(pos_qp)
     nz = Z.shape[1]
-    A_ineq = sp.vstack(rows_a[1:], format="csr")
+    A_ineq = sp.vstack(rows_a[1:], format="csr") if len(rows_a) > 1 else sp.csr_matrix((0, 3 * nvar))
     Zb = np.kron(np.eye(3), Z)
     A = sp.csc_matrix(A_ineq @ Zb)
     xp_all = x_p.T.ravel()
@@ -141,9 +141,11 @@ def solve_osqp(problem: PlanningProblem) -> Trajectory:
     q = 2.0 * (Zb.T @ (np.tile(pos_qp.weights, 3) * xp_all))
     w0 = -np.linalg.solve(np.kron(np.eye(3), Hr), 0.5 * q)  # the equality-QP optimum: warm start
     solver = osqp.OSQP()
+    lower = np.concatenate(lo[1:]) - offset if len(lo) > 1 else np.zeros(0)
+    upper = np.concatenate(hi[1:]) - offset if len(hi) > 1 else np.zeros(0)
     solver.setup(
-        P, q, A, np.concatenate(lo[1:]) - offset, np.concatenate(hi[1:]) - offset,
-        verbose=False, eps_abs=1e-6, eps_rel=1e-6, polish=True, max_iter=20000,
+        P, q, A, lower, upper,
+        verbose=False, eps_abs=1e-6, eps_rel=1e-6, polish=False, max_iter=20000,
     )
     solver.warm_start(x=w0)
     res = solver.solve()
@@ -155,7 +157,8 @@ def solve_osqp(problem: PlanningProblem) -> Trajectory:
         )
     if status not in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE):
         raise PlanError(f"limits: OSQP did not converge ({res.info.status})")
-    x = x_p + Z @ res.x.reshape(3, nz).T
+    w = _polish(2.0 * sp.block_diag([Hr] * 3).toarray(), q, A, lower, upper, res.x, res.y)
+    x = x_p + Z @ w.reshape(3, nz).T
     cost = np.einsum("im,i,im->m", x, pos_qp.weights, x)
     try:
         xy, ycost = solve_equality_qp(yaw_qp)
@@ -168,6 +171,35 @@ def solve_osqp(problem: PlanningProblem) -> Trajectory:
     traj.limit_violations = _dense_check(traj, problem, vehicle, n_samples)
     traj.osqp_iterations = int(res.info.iter)
     return traj
+
+
+def _polish(P: np.ndarray, q: np.ndarray, A: sp.csc_matrix, lower: np.ndarray, upper: np.ndarray, w: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Refine OSQP's answer to machine precision on its active set (as OSQP's own polish).
+
+    The constraints with a non-zero multiplier are taken as equalities at the bound
+    they press against; the equality-constrained QP ``min 1/2 w^T P w + q^T w`` is
+    solved exactly through its KKT system. The refined point is kept only if it
+    still satisfies every inequality; otherwise OSQP's point stands. (OSQP's
+    built-in polish prints to stdout even when verbose is off, hence this.)
+    """
+    if A.shape[0] == 0:
+        return np.linalg.solve(P, -q)
+    scale = max(1.0, float(np.abs(y).max()))
+    active = np.flatnonzero(np.abs(y) > 1e-7 * scale)
+    Ad = A[active].toarray() if active.size else np.zeros((0, w.size))
+    bound = np.where(y[active] > 0, upper[active], lower[active])
+    n, k = w.size, active.size
+    kkt = np.block([[P, Ad.T], [Ad, np.zeros((k, k))]])
+    try:
+        sol = np.linalg.solve(kkt, np.concatenate([-q, bound]))
+    except np.linalg.LinAlgError:
+        return w
+    w_ref = sol[:n]
+    Aw = A @ w_ref
+    tol = 1e-7 * max(1.0, float(np.abs(Aw).max()))
+    if np.all(Aw >= lower - tol) and np.all(Aw <= upper + tol):
+        return w_ref
+    return w
 
 
 def _describe_limits(problem: PlanningProblem) -> str:
