@@ -1,0 +1,159 @@
+"""``python -m sitl_stub``: the PX4-like SITL stub (autopilot + physics + mocap) on UDP and Zenoh.
+
+Examples::
+
+    python -m sitl_stub                                  # hummingbird, real time, PX4 SITL ports
+    python -m sitl_stub --lockstep --seed 3              # lockstep with the app
+    python -m sitl_stub --vehicles 3 --speed 2           # three vehicles, twice real time
+    python -m sitl_stub --onboard-port 0 --print-ports   # free ports, printed on stdout as JSON
+
+See :mod:`sitl_stub.sim` for the lockstep contract.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+from offboard.config import ConfigError, load_vehicle
+from offboard.types import VehicleState
+
+__all__ = ["main", "build_parser", "build_simulation"]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="python -m sitl_stub",
+        description="PX4-like SITL stub: MAVLink autopilot, quadrotor physics and Zenoh mocap.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    ap.add_argument("--vehicle", default="hummingbird", help="vehicle config (name in configs/vehicles/ or path)")
+    ap.add_argument("--config", default="default", help="stub config (name in configs/sitl/ or path)")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--lockstep", action="store_true", help="advance a mocap tick only once the app answered it")
+    mode.add_argument("--realtime", action="store_true", help="follow the wall clock times --speed (the default)")
+    ap.add_argument("--speed", type=float, default=1.0, help="real-time factor (lockstep: pace while no client streams)")
+    ap.add_argument("--duration", type=float, default=None, help="stop after this much simulated time, s")
+    ap.add_argument("--scenario", default=None, help="scenario (sitl_stub.scenario): world and initial states")
+    ap.add_argument("--vehicles", type=int, default=1, help="number of vehicle instances (instance i adds i to ports)")
+    ap.add_argument("--seed", type=int, default=0, help="seed of physics disturbances and mocap noise")
+    ap.add_argument("--spacing", type=float, default=1.5, help="distance between vehicles along east, m")
+    ports = ap.add_argument_group("MAVLink ports (PX4 SITL defaults; instance i adds i)")
+    ports.add_argument("--onboard-port", type=int, default=14580, help="onboard link: local UDP port (0 = free port)")
+    ports.add_argument("--onboard-remote-port", type=int, default=14540, help="onboard link: port it sends to")
+    ports.add_argument("--gcs-port", type=int, default=18570, help="GCS link: local UDP port (-1 = no GCS link)")
+    ports.add_argument("--gcs-remote-port", type=int, default=14550, help="GCS link: port it sends to")
+    ports.add_argument("--bind-host", default="127.0.0.1", help="interface the links bind")
+    ports.add_argument("--remote-host", default="127.0.0.1", help="host the links send to")
+    ports.add_argument("--system-id", type=int, default=None, help="MAVLink system id of instance 0 (default from config)")
+    ports.add_argument("--signing-key-file", default=None, help="MAVLink 2 signing key (64 hex digits); default: none")
+    ports.add_argument("--print-ports", action="store_true", help="print the bound ports as one JSON line on stdout")
+    z = ap.add_argument_group("Zenoh mocap")
+    z.add_argument("--no-mocap", action="store_true", help="do not publish mocap poses on Zenoh")
+    z.add_argument("--zenoh-config", default="default", help="Zenoh config (name in configs/zenoh/ or path)")
+    z.add_argument("--key-prefix", default=None, help="Zenoh key prefix (default from the Zenoh config)")
+    z.add_argument("--mocap-config", default=None, help="mocap options (rate, latency, noise) file, if any")
+    return ap
+
+
+def build_simulation(args: argparse.Namespace):
+    """Everything :func:`main` runs, from parsed arguments: ``(Simulation, info dict)``."""
+    from sitl_stub import sim as simmod  # noqa: PLC0415  (keeps --help fast)
+    from sitl_stub.mavlink_io import load_signing_key  # noqa: PLC0415
+    from sitl_stub.physics import PhysicsOptions, Quadrotor  # noqa: PLC0415
+    from sitl_stub.world import World  # noqa: PLC0415
+
+    if args.vehicles < 1:
+        raise ConfigError("--vehicles must be >= 1")
+    if not (args.speed > 0 and math.isfinite(args.speed)):
+        raise ConfigError("--speed must be a finite number > 0")
+    config = simmod.load_sitl_config(args.config)
+    vehicle = load_vehicle(args.vehicle)
+    key_file = args.signing_key_file or config.signing_key_file
+    key = load_signing_key(key_file) if key_file else None
+    ports = simmod.PortPlan(
+        args.onboard_port,
+        args.onboard_remote_port,
+        args.gcs_port,
+        args.gcs_remote_port,
+        args.bind_host,
+        args.remote_host,
+    )
+    world, initial_states = _world_and_states(args, vehicle)
+    mocap_factory = None if args.no_mocap else _mocap_factory(args, vehicle)
+    vehicles = []
+    try:
+        for i in range(args.vehicles):
+            options = PhysicsOptions(seed=args.seed + 1000 * i)
+            quad = Quadrotor(vehicle, world, options, initial_states[i] if initial_states else None)
+            if initial_states is None:
+                quad.reset(quad.rest_state(args.spacing * i, 0.0))
+            mocap, latency = (None, 0.0) if mocap_factory is None else mocap_factory(i)
+            sysid = None if args.system_id is None else args.system_id + i
+            vehicles.append(simmod.build_vehicle(i, vehicle, config, ports, quad, mocap, latency, key, sysid))
+    except OSError as e:
+        for v in vehicles:
+            v.close()
+        raise ConfigError(f"cannot bind the MAVLink ports: {e}") from None
+    simulation = simmod.Simulation(vehicles, config.sim, lockstep=args.lockstep, speed=args.speed)
+    info = {
+        "vehicles": [
+            {
+                "index": v.index,
+                "system_id": v.autopilot.params.system_id,
+                "onboard_port": v.links[0].link.local_port,
+                "onboard_remote_port": v.links[0].link.remote[1],
+                "gcs_port": v.links[1].link.local_port if len(v.links) > 1 else None,
+                "gcs_remote_port": v.links[1].link.remote[1] if len(v.links) > 1 else None,
+            }
+            for v in vehicles
+        ],
+        "lockstep": bool(args.lockstep),
+        "signing": key is not None,
+    }
+    return simulation, info
+
+
+def _world_and_states(args, vehicle) -> tuple[object, list[VehicleState] | None]:
+    from sitl_stub.world import World  # noqa: PLC0415
+
+    if args.scenario is None:
+        return World(), None
+    from sitl_stub import scenario as scen  # noqa: PLC0415
+
+    s = scen.load_scenario(args.scenario)
+    world = s.world
+    states = list(getattr(s, "initial_states", None) or [])
+    if states and len(states) < args.vehicles:
+        raise ConfigError(f"scenario {args.scenario!r} has {len(states)} initial states for {args.vehicles} vehicles")
+    return world, (states or None)
+
+
+def _mocap_factory(args, vehicle):
+    from sitl_stub import sim as simmod  # noqa: PLC0415
+
+    return simmod.mocap_factory(args.zenoh_config, args.key_prefix, args.mocap_config, vehicle, args.seed)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the process exit code (0 on a clean stop, 2 on a bad configuration)."""
+    args = build_parser().parse_args(argv)
+    try:
+        simulation, info = build_simulation(args)
+    except (ConfigError, ValueError, FileNotFoundError) as e:
+        print(f"sitl_stub: {e}", file=sys.stderr)
+        return 2
+    if args.print_ports:
+        print(json.dumps(info), flush=True)
+    simulation.install_signal_handlers()
+    try:
+        simulation.run(args.duration)
+    finally:
+        simulation.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

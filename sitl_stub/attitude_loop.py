@@ -1,0 +1,306 @@
+"""The stub autopilot's inner loops: attitude law and the hold/land/takeoff position loop.
+
+Output is a wrench, collective thrust u1 (N) and body moments [u2, u3, u4]
+(FLU, N m), for ``Quadrotor.step_wrench``.
+
+Attitude laws (``[inner_loop] law`` in ``configs/sitl/*.toml``):
+
+* ``se3`` (default): the geometric law of eq. (59) of the paper (Lee, Leok,
+  McClamroch), via :func:`offboard.control.se3.attitude_moments`, with the
+  errors of eq. (57) and (58). The gains are chosen per body axis as a
+  second-order response: ``k_R = J wn^2``, ``k_Omega = 2 zeta wn J``.
+* ``px4``: PX4's ``mc_att_control`` structure: a quaternion attitude error
+  (Brescianini, Hehn, D'Andrea 2013; reduced attitude first, yaw weighted by
+  ``MC_YAW_WEIGHT``) times ``MC_*_P`` gives a body-rate setpoint, then a rate
+  PID (``mc_rate_control``) gives an angular acceleration, scaled by J plus the
+  gyroscopic term into moments. PX4 outputs normalized torque; here the rate
+  gains are in 1/s (angular acceleration per rate error) so the law is
+  independent of the airframe.
+
+The position loop is PX4's ``PositionControl`` cascade in miniature: P on
+position to a velocity setpoint (limited), PI on velocity to an acceleration,
+then the thrust vector ``m (a + g a3)`` with PX4's tilt limit, and the desired
+attitude from b3 and the yaw (eq. 8-12 construction).
+
+Pure numpy; no I/O, no clock (``dt_s`` is passed in).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from offboard import frames
+from offboard.config import Table, VehicleParams
+from offboard.types import VehicleState
+from sitl_stub.autopilot import AttitudeDemand, IdleDemand, PositionDemand, RateDemand
+
+__all__ = [
+    "InnerLoopParams",
+    "PositionLoopParams",
+    "InnerLoop",
+    "load_inner_loop_params",
+    "load_position_loop_params",
+    "desired_attitude_from_thrust",
+]
+
+_E3 = np.array([0.0, 0.0, 1.0])
+
+
+@dataclass(frozen=True)
+class InnerLoopParams:
+    """Attitude-law choice and gains.
+
+    Attributes:
+        law: ``"se3"`` (eq. 59) or ``"px4"`` (quaternion P + rate PID).
+        natural_frequency_rad_s: wn per body axis (FLU) for the se3 gains, rad/s.
+        damping: zeta per body axis for the se3 gains.
+        attitude_p_1_s: MC_ROLL_P, MC_PITCH_P, MC_YAW_P, 1/s.
+        yaw_weight: MC_YAW_WEIGHT in [0, 1].
+        rate_p_1_s, rate_i_1_s2, rate_d: rate PID per axis (accel per rate error, 1/s;
+            per integrated error, 1/s^2; per rate derivative, dimensionless).
+        rate_integrator_limit_rad_s2: |I term| bound, rad/s^2.
+        max_rate_rad_s: body-rate setpoint limit of the px4 law per axis, rad/s.
+    """
+
+    law: str = "se3"
+    natural_frequency_rad_s: np.ndarray = field(default_factory=lambda: np.array([14.0, 14.0, 6.0]))
+    damping: np.ndarray = field(default_factory=lambda: np.array([0.9, 0.9, 1.0]))
+    attitude_p_1_s: np.ndarray = field(default_factory=lambda: np.array([6.5, 6.5, 2.8]))
+    yaw_weight: float = 0.4
+    rate_p_1_s: np.ndarray = field(default_factory=lambda: np.array([18.0, 18.0, 8.0]))
+    rate_i_1_s2: np.ndarray = field(default_factory=lambda: np.array([10.0, 10.0, 5.0]))
+    rate_d: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 0.0]))
+    rate_integrator_limit_rad_s2: float = 20.0
+    max_rate_rad_s: np.ndarray = field(default_factory=lambda: np.array([3.84, 3.84, 3.49]))
+
+
+@dataclass(frozen=True)
+class PositionLoopParams:
+    """PX4 MPC_* gains and limits of the hold/land/takeoff loop (units in the names)."""
+
+    MPC_XY_P: float = 0.95
+    MPC_Z_P: float = 1.0
+    MPC_XY_VEL_P_ACC: float = 1.8
+    MPC_XY_VEL_I_ACC: float = 0.4
+    MPC_Z_VEL_P_ACC: float = 4.0
+    MPC_Z_VEL_I_ACC: float = 2.0
+    MPC_XY_VEL_MAX: float = 5.0
+    MPC_Z_VEL_MAX_UP: float = 3.0
+    MPC_Z_VEL_MAX_DN: float = 1.5
+    MPC_TILTMAX_AIR_deg: float = 45.0
+
+
+def load_inner_loop_params(t: Table) -> InnerLoopParams:
+    d = InnerLoopParams()
+    p = InnerLoopParams(
+        law=t.string("law", d.law, choices=("se3", "px4")),
+        natural_frequency_rad_s=t.vector("natural_frequency_rad_s", 3, list(d.natural_frequency_rad_s), lo=0.1),
+        damping=t.vector("damping", 3, list(d.damping), lo=0.05),
+        attitude_p_1_s=t.vector("attitude_p_1_s", 3, list(d.attitude_p_1_s), lo=0.0),
+        yaw_weight=t.number("yaw_weight", d.yaw_weight, lo=0.0, hi=1.0),
+        rate_p_1_s=t.vector("rate_p_1_s", 3, list(d.rate_p_1_s), lo=0.0),
+        rate_i_1_s2=t.vector("rate_i_1_s2", 3, list(d.rate_i_1_s2), lo=0.0),
+        rate_d=t.vector("rate_d", 3, list(d.rate_d), lo=0.0),
+        rate_integrator_limit_rad_s2=t.number(
+            "rate_integrator_limit_rad_s2", d.rate_integrator_limit_rad_s2, lo=0.0
+        ),
+        max_rate_rad_s=t.vector("max_rate_rad_s", 3, list(d.max_rate_rad_s), lo=0.1),
+    )
+    t.reject_unknown()
+    return p
+
+
+def load_position_loop_params(t: Table) -> PositionLoopParams:
+    d = PositionLoopParams()
+    kw = {k: t.number(k, getattr(d, k), lo=0.0) for k in d.__dataclass_fields__}
+    t.reject_unknown()
+    return PositionLoopParams(**kw)
+
+
+def desired_attitude_from_thrust(thrust_dir_enu: np.ndarray, yaw_rad: float) -> np.ndarray:
+    """R_d (3x3, FLU -> ENU) with b3 along ``thrust_dir_enu`` and heading ``yaw_rad`` (eq. 8-12)."""
+    b3 = thrust_dir_enu / np.linalg.norm(thrust_dir_enu)
+    c1 = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
+    b2 = np.cross(b3, c1)
+    n = np.linalg.norm(b2)
+    if n < 1e-6:  # b3 horizontal along the heading: pick any b2 orthogonal to b3
+        b2 = np.cross(b3, np.array([0.0, 1.0, 0.0]))
+        n = np.linalg.norm(b2)
+    b2 /= n
+    b1 = np.cross(b2, b3)
+    return np.column_stack([b1, b2, b3])
+
+
+def _eq59_moments(R, omega, R_d, omega_d, omega_d_dot, J, k_R, k_Omega):
+    """Eq. (57)-(59), used until :mod:`offboard.control.se3` provides ``attitude_moments``."""
+    e_R = 0.5 * frames.vee(R_d.T @ R - R.T @ R_d)
+    omega_d_body = R.T @ R_d @ omega_d
+    e_Omega = omega - omega_d_body
+    return (
+        -k_R * e_R
+        - k_Omega * e_Omega
+        + np.cross(omega, J @ omega)
+        - J @ (frames.hat(omega) @ omega_d_body - R.T @ R_d @ omega_d_dot)
+    )
+
+
+def _attitude_moments_fn():
+    from offboard.control import se3  # noqa: PLC0415  (module written by the controls engineer)
+
+    return getattr(se3, "attitude_moments", _eq59_moments)
+
+
+class InnerLoop:
+    """Attitude law + position loop of one vehicle; holds the integrators.
+
+    Args:
+        vehicle: rigid-body parameters (mass, inertia, thrust limits).
+        params: attitude-law gains.
+        position: position-loop gains.
+    """
+
+    def __init__(self, vehicle: VehicleParams, params: InnerLoopParams, position: PositionLoopParams) -> None:
+        self.vehicle = vehicle
+        self.params = params
+        self.position = position
+        J = np.diag(vehicle.inertia_kg_m2)
+        wn, zeta = params.natural_frequency_rad_s, params.damping
+        self.k_R = J * wn**2
+        self.k_Omega = 2.0 * zeta * wn * J
+        self._rate_integral = np.zeros(3)
+        self._prev_omega: np.ndarray | None = None
+        self._vel_integral = np.zeros(3)
+        try:
+            self._moments = _attitude_moments_fn()
+        except ImportError:
+            self._moments = _eq59_moments
+        self.last_attitude_q_enu_flu = np.array([1.0, 0.0, 0.0, 0.0])
+        self.last_body_rate_flu_rad_s = np.zeros(3)
+        self.last_thrust_n = 0.0
+
+    def reset(self) -> None:
+        self._rate_integral[:] = 0.0
+        self._vel_integral[:] = 0.0
+        self._prev_omega = None
+
+    def wrench(self, dt_s: float, state: VehicleState, demand) -> tuple[float, np.ndarray] | None:
+        """Thrust (N) and moments (FLU, N m) answering ``demand``; ``None`` for motors off.
+
+        ``IdleDemand(armed=True)`` gives zero thrust and moments (the mixer then
+        spins the rotors at their idle speed).
+        """
+        if isinstance(demand, IdleDemand):
+            self.reset()
+            if not demand.armed:
+                return None
+            self.last_thrust_n = 0.0
+            return 0.0, np.zeros(3)
+        R = frames.quat_to_rotmat(state.attitude_q_enu_flu)
+        omega = np.asarray(state.omega_flu_rad_s, dtype=float)
+        if isinstance(demand, PositionDemand):
+            R_d, thrust_n = self._position(dt_s, state, R, demand)
+            omega_d = np.zeros(3)
+        elif isinstance(demand, AttitudeDemand):
+            self._vel_integral[:] = 0.0
+            R_d = frames.quat_to_rotmat(demand.attitude_q_enu_flu)
+            omega_d = np.asarray(demand.body_rate_ff_flu_rad_s, dtype=float)
+            thrust_n = demand.thrust_n
+        elif isinstance(demand, RateDemand):
+            self._vel_integral[:] = 0.0
+            self.last_thrust_n = demand.thrust_n
+            self.last_body_rate_flu_rad_s = np.asarray(demand.body_rate_flu_rad_s, float)
+            return demand.thrust_n, self._rate_law(dt_s, omega, self.last_body_rate_flu_rad_s)
+        else:
+            raise TypeError(f"unknown demand {demand!r}")
+        self.last_attitude_q_enu_flu = frames.rotmat_to_quat(R_d)
+        self.last_body_rate_flu_rad_s = omega_d
+        self.last_thrust_n = thrust_n
+        if self.params.law == "se3":
+            J = self.vehicle.inertia_kg_m2
+            M = self._moments(R, omega, R_d, omega_d, np.zeros(3), J, self.k_R, self.k_Omega)
+            return thrust_n, np.asarray(M, dtype=float)
+        rate_sp = self._px4_attitude(R, R_d) + omega_d
+        return thrust_n, self._rate_law(dt_s, omega, rate_sp)
+
+    # --- PX4-style law ---------------------------------------------------------
+
+    def _px4_attitude(self, R: np.ndarray, R_d: np.ndarray) -> np.ndarray:
+        """Rate setpoint of PX4's AttitudeControl (Brescianini 2013): reduced attitude first."""
+        q = frames.rotmat_to_quat(R)
+        qd = frames.rotmat_to_quat(R_d)
+        e_z = R[:, 2]
+        e_z_d = R_d[:, 2]
+        # shortest rotation taking the current thrust axis onto the desired one (world frame)
+        axis = np.cross(e_z, e_z_d)
+        c = float(np.clip(e_z @ e_z_d, -1.0, 1.0))
+        qd_red_delta = np.array([1.0 + c, *axis])
+        if np.linalg.norm(qd_red_delta) < 1e-6:  # antiparallel: any axis orthogonal to e_z
+            qd_red_delta = np.array([0.0, *R[:, 0]])
+        qd_red_delta = qd_red_delta / np.linalg.norm(qd_red_delta)
+        qd_red = frames.quat_multiply(qd_red_delta, q)
+        # mix in the full yaw with MC_YAW_WEIGHT
+        q_mix = frames.quat_multiply(frames.quat_conjugate(qd_red), qd)
+        w = float(np.clip(q_mix[0], -1.0, 1.0))
+        z = float(np.clip(q_mix[3], -1.0, 1.0))
+        yw = self.params.yaw_weight
+        ang = math.atan2(z, w)
+        q_mix_w = np.array([math.cos(yw * ang), 0.0, 0.0, math.sin(yw * ang)])
+        qd_final = frames.quat_multiply(qd_red, q_mix_w)
+        qe = frames.quat_multiply(frames.quat_conjugate(q), qd_final)
+        if qe[0] < 0:
+            qe = -qe
+        eq = 2.0 * qe[1:]
+        rate = self.params.attitude_p_1_s * eq
+        return np.clip(rate, -self.params.max_rate_rad_s, self.params.max_rate_rad_s)
+
+    def _rate_law(self, dt_s: float, omega: np.ndarray, rate_sp: np.ndarray) -> np.ndarray:
+        p = self.params
+        err = rate_sp - omega
+        self._rate_integral = np.clip(
+            self._rate_integral + p.rate_i_1_s2 * err * dt_s,
+            -p.rate_integrator_limit_rad_s2,
+            p.rate_integrator_limit_rad_s2,
+        )
+        d_term = np.zeros(3)
+        if self._prev_omega is not None and dt_s > 0:
+            d_term = -p.rate_d * (omega - self._prev_omega) / dt_s
+        self._prev_omega = omega.copy()
+        accel = p.rate_p_1_s * err + self._rate_integral + d_term
+        J = self.vehicle.inertia_kg_m2
+        return J @ accel + np.cross(omega, J @ omega)
+
+    # --- position loop ------------------------------------------------------------
+
+    def _position(self, dt_s: float, state: VehicleState, R: np.ndarray, d: PositionDemand):
+        pp = self.position
+        v = self.vehicle
+        pos = np.asarray(state.position_enu_m, dtype=float)
+        vel = np.asarray(state.velocity_enu_m_s, dtype=float)
+        err = d.position_enu_m - pos
+        vel_sp = np.asarray(d.velocity_enu_m_s, dtype=float).copy()
+        vel_sp[:2] += pp.MPC_XY_P * err[:2]
+        if d.track_z:
+            vel_sp[2] += pp.MPC_Z_P * err[2]
+        h = float(np.linalg.norm(vel_sp[:2]))
+        if h > pp.MPC_XY_VEL_MAX:
+            vel_sp[:2] *= pp.MPC_XY_VEL_MAX / h
+        vel_sp[2] = float(np.clip(vel_sp[2], -pp.MPC_Z_VEL_MAX_DN, min(pp.MPC_Z_VEL_MAX_UP, d.max_climb_m_s)))
+        verr = vel_sp - vel
+        gains_p = np.array([pp.MPC_XY_VEL_P_ACC, pp.MPC_XY_VEL_P_ACC, pp.MPC_Z_VEL_P_ACC])
+        gains_i = np.array([pp.MPC_XY_VEL_I_ACC, pp.MPC_XY_VEL_I_ACC, pp.MPC_Z_VEL_I_ACC])
+        self._vel_integral = np.clip(self._vel_integral + gains_i * verr * dt_s, -3.0, 3.0)
+        acc = gains_p * verr + self._vel_integral
+        force = v.mass_kg * (acc + v.gravity_m_s2 * _E3)
+        force[2] = max(force[2], v.thrust_min_n)
+        # PX4's tilt limit: keep the vertical component, shrink the horizontal one
+        tilt_max = min(math.radians(pp.MPC_TILTMAX_AIR_deg), v.max_tilt_rad)
+        hmax = force[2] * math.tan(tilt_max)
+        fh = float(np.linalg.norm(force[:2]))
+        if fh > hmax:
+            force[:2] *= hmax / fh
+        R_d = desired_attitude_from_thrust(force, d.yaw_rad)
+        thrust_n = float(np.clip(force @ R[:, 2], v.thrust_min_n, v.thrust_max_n))  # eq. (53)
+        return R_d, thrust_n

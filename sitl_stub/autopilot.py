@@ -1,0 +1,864 @@
+"""PX4 behaviour as a pure, clock-free state machine.
+
+The :class:`Autopilot` is fed with simulated time and decoded messages and
+answers with command acknowledgements, status texts and, at every control step,
+an actuator *demand* for the inner loop (:mod:`sitl_stub.attitude_loop`). It
+reads no clock, opens no socket and imports no MAVLink library, so every rule
+below is unit-testable (``tests/sitl/test_autopilot.py``).
+
+What it models, after PX4's commander (``Commander::handle_command``), the
+failsafe framework and the multicopter land detector:
+
+* **Modes** (``px4_custom_mode.h``): ``custom_mode`` carries the main mode in
+  bits 16-23 and the sub mode in bits 24-31. Supported: POSCTL (without RC it
+  holds position, see deviations), AUTO.LOITER (hold), AUTO.TAKEOFF, AUTO.LAND
+  and OFFBOARD. Modes that need manual control input (MANUAL, STABILIZED, ACRO,
+  ALTCTL) and those that need a mission or navigator features the stub lacks
+  (MISSION, RTL, FOLLOW_TARGET, PRECLAND) are refused with
+  ``MAV_RESULT_TEMPORARILY_REJECTED``, the result PX4 gives when a mode cannot run.
+* **Offboard check**: switching to OFFBOARD is accepted only while setpoints
+  arrive, the last one younger than ``COM_OF_LOSS_T`` (PX4's ``offboardCheck``);
+  otherwise the command is answered ``TEMPORARILY_REJECTED`` (PX4 answers a
+  refused mode switch so; not ``DENIED``).
+* **Offboard loss**: in OFFBOARD, no setpoint for ``COM_OF_LOSS_T`` starts a
+  failsafe: the vehicle holds (AUTO.LOITER) for ``COM_FAIL_ACT_T``, then takes the
+  action of ``COM_OBL_RC_ACT`` (4 = Land by default here; 5 = Hold; 7 = Disarm;
+  0-3 need RC or RTL and fall back to Land). The user's intention stays OFFBOARD,
+  so fresh setpoints clear the failsafe and return to OFFBOARD, as PX4's
+  failsafe framework does for this condition.
+* **Arming** (``MAV_CMD_COMPONENT_ARM_DISARM``, 400): arming is refused when the
+  current mode cannot run (e.g. OFFBOARD with no setpoints). Disarming in the
+  air is refused unless param2 is 21196, which disarms at once (kill).
+* **Land detector**: ``landed`` once the vehicle touches the ground and its
+  speed stays below ``LNDMC_Z_VEL_MAX`` for ``LNDMC_TRIG_TIME``; auto-disarm
+  ``COM_DISARM_LAND`` after landing, and ``COM_DISARM_PRFLT`` after arming
+  without taking off.
+* **Vision odometry**: ODOMETRY from the app is accepted as PX4's EKF2 would
+  take external vision; it is flagged stale after ``vision_timeout_s`` (the
+  SYS_STATUS vision-position health bit and a STATUSTEXT on each change).
+
+Frames: demands are in the project's ENU/FLU convention (see
+:mod:`offboard.frames`); MAVLink NED/FRD quantities are converted with
+:mod:`offboard.frames` when they enter (:meth:`Autopilot.handle_attitude_target`).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from offboard import frames
+from offboard.config import ConfigError, Table, load_toml
+
+__all__ = [
+    "NavState",
+    "LandedState",
+    "AutopilotParams",
+    "CommandLong",
+    "CommandAck",
+    "StatusText",
+    "MessageRequest",
+    "MessageInterval",
+    "GripperAction",
+    "AttitudeSetpoint",
+    "VisionOdometry",
+    "IdleDemand",
+    "AttitudeDemand",
+    "RateDemand",
+    "PositionDemand",
+    "Autopilot",
+    "custom_mode_of",
+    "nav_state_of",
+    "load_autopilot_params",
+    "MAV_RESULT",
+    "MAV_CMD",
+]
+
+# MAVLink numbers used here (common.xml), kept local so this module imports no MAVLink library.
+class MAV_RESULT(enum.IntEnum):
+    ACCEPTED = 0
+    TEMPORARILY_REJECTED = 1
+    DENIED = 2
+    UNSUPPORTED = 3
+    FAILED = 4
+
+
+class MAV_CMD(enum.IntEnum):
+    NAV_LAND = 21
+    NAV_TAKEOFF = 22
+    DO_SET_MODE = 176
+    DO_FLIGHTTERMINATION = 185
+    DO_GRIPPER = 211
+    COMPONENT_ARM_DISARM = 400
+    GET_HOME_POSITION = 410
+    SET_MESSAGE_INTERVAL = 511
+    REQUEST_MESSAGE = 512
+    REQUEST_AUTOPILOT_CAPABILITIES = 520
+
+
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+MAV_MODE_FLAG_AUTO_ENABLED = 4
+MAV_MODE_FLAG_MANUAL_INPUT_ENABLED = 64
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_MODE_FLAG_STABILIZE_ENABLED = 16
+MAV_MODE_FLAG_GUIDED_ENABLED = 8
+
+FORCE_MAGIC = 21196  # param2 of ARM_DISARM: skip checks / kill
+
+MSG_ID_AUTOPILOT_VERSION = 148
+MSG_ID_HOME_POSITION = 242
+
+# SET_ATTITUDE_TARGET type_mask bits (ATTITUDE_TARGET_TYPEMASK)
+TYPEMASK_ROLL_RATE_IGNORE = 1
+TYPEMASK_PITCH_RATE_IGNORE = 2
+TYPEMASK_YAW_RATE_IGNORE = 4
+TYPEMASK_THRUST_BODY_SET = 32
+TYPEMASK_THROTTLE_IGNORE = 64
+TYPEMASK_ATTITUDE_IGNORE = 128
+
+
+class NavState(enum.Enum):
+    """PX4 navigation states, valued by their (main mode, sub mode) of ``px4_custom_mode.h``."""
+
+    MANUAL = (1, 0)
+    ALTCTL = (2, 0)
+    POSCTL = (3, 0)
+    AUTO_READY = (4, 1)
+    AUTO_TAKEOFF = (4, 2)
+    AUTO_LOITER = (4, 3)
+    AUTO_MISSION = (4, 4)
+    AUTO_RTL = (4, 5)
+    AUTO_LAND = (4, 6)
+    AUTO_FOLLOW_TARGET = (4, 8)
+    AUTO_PRECLAND = (4, 9)
+    ACRO = (5, 0)
+    OFFBOARD = (6, 0)
+    STAB = (7, 0)
+    TERMINATION = (10, 0)  # PX4 has no main mode for it; reported so GCSs show "unknown"
+
+    @property
+    def label(self) -> str:
+        """PX4's own name, e.g. ``AUTO.LOITER``."""
+        main, sub = self.value
+        if main == 4:
+            return "AUTO." + self.name.removeprefix("AUTO_")
+        return self.name
+
+
+_RUNNABLE = {NavState.POSCTL, NavState.AUTO_LOITER, NavState.AUTO_TAKEOFF, NavState.AUTO_LAND, NavState.OFFBOARD}
+_BY_MAIN_SUB = {s.value: s for s in NavState}
+
+
+def custom_mode_of(state: NavState) -> int:
+    """HEARTBEAT ``custom_mode`` of a navigation state: main mode << 16 | sub mode << 24."""
+    main, sub = state.value
+    return (main << 16) | (sub << 24)
+
+
+def nav_state_of(custom_mode: int) -> NavState | None:
+    """Inverse of :func:`custom_mode_of` (``None`` for an unknown pair)."""
+    main = (custom_mode >> 16) & 0xFF
+    sub = (custom_mode >> 24) & 0xFF
+    if main != 4:
+        sub = 0
+    return _BY_MAIN_SUB.get((main, sub))
+
+
+class LandedState(enum.IntEnum):
+    """MAV_LANDED_STATE, as EXTENDED_SYS_STATE reports it."""
+
+    UNDEFINED = 0
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+@dataclass(frozen=True)
+class AutopilotParams:
+    """PX4 parameters the stub honours (names as in PX4; units in the comments).
+
+    Attributes:
+        COM_OF_LOSS_T: offboard setpoint timeout, s (PX4 default 1.0).
+        COM_OBL_RC_ACT: action after offboard loss (PX4 enum; 4 = Land, 5 = Hold, 7 = Disarm).
+        COM_FAIL_ACT_T: hold time before a failsafe action, s (PX4 default 5).
+        COM_DISARM_LAND: auto-disarm delay after landing, s; <= 0 disables (PX4 default 2).
+        COM_DISARM_PRFLT: auto-disarm if no takeoff after arming, s; <= 0 disables (PX4 default 10).
+        MIS_TAKEOFF_ALT: takeoff altitude above home, m (PX4 default 2.5).
+        MPC_TKO_SPEED: takeoff climb rate, m/s (PX4 default 1.5).
+        MPC_LAND_SPEED: landing descent rate, m/s (PX4 default 0.7).
+        LNDMC_TRIG_TIME: land detector trigger time, s (PX4 default 1.0).
+        LNDMC_Z_VEL_MAX: largest vertical speed still counted as landed, m/s (PX4 default 0.5).
+        vision_timeout_s: age after which external vision is stale, s (stub's own; EKF2-like).
+        require_vision_to_arm: refuse arming without fresh vision odometry (stub's own).
+        system_id: MAV_SYS_ID.
+        home_lat_deg, home_lon_deg, home_alt_m: geodetic home (PX4 SITL's default site), deg, m AMSL.
+    """
+
+    COM_OF_LOSS_T: float = 1.0
+    COM_OBL_RC_ACT: int = 4
+    COM_FAIL_ACT_T: float = 5.0
+    COM_DISARM_LAND: float = 2.0
+    COM_DISARM_PRFLT: float = 10.0
+    MIS_TAKEOFF_ALT: float = 2.5
+    MPC_TKO_SPEED: float = 1.5
+    MPC_LAND_SPEED: float = 0.7
+    LNDMC_TRIG_TIME: float = 1.0
+    LNDMC_Z_VEL_MAX: float = 0.5
+    vision_timeout_s: float = 0.5
+    require_vision_to_arm: bool = False
+    system_id: int = 1
+    home_lat_deg: float = 47.397742
+    home_lon_deg: float = 8.545594
+    home_alt_m: float = 488.0
+
+
+def load_autopilot_params(t: Table, system_id: int | None = None) -> AutopilotParams:
+    """Read an ``[autopilot]`` table (every key optional, defaults as PX4's)."""
+    d = AutopilotParams()
+    p = AutopilotParams(
+        COM_OF_LOSS_T=t.number("COM_OF_LOSS_T", d.COM_OF_LOSS_T, lo=0.0, lo_open=True, hi=60.0),
+        COM_OBL_RC_ACT=t.integer("COM_OBL_RC_ACT", d.COM_OBL_RC_ACT, lo=0, hi=7),
+        COM_FAIL_ACT_T=t.number("COM_FAIL_ACT_T", d.COM_FAIL_ACT_T, lo=0.0, hi=25.0),
+        COM_DISARM_LAND=t.number("COM_DISARM_LAND", d.COM_DISARM_LAND, lo=-1.0, hi=20.0),
+        COM_DISARM_PRFLT=t.number("COM_DISARM_PRFLT", d.COM_DISARM_PRFLT, lo=-1.0, hi=60.0),
+        MIS_TAKEOFF_ALT=t.number("MIS_TAKEOFF_ALT", d.MIS_TAKEOFF_ALT, lo=0.0, hi=100.0),
+        MPC_TKO_SPEED=t.number("MPC_TKO_SPEED", d.MPC_TKO_SPEED, lo=0.0, lo_open=True, hi=5.0),
+        MPC_LAND_SPEED=t.number("MPC_LAND_SPEED", d.MPC_LAND_SPEED, lo=0.0, lo_open=True, hi=5.0),
+        LNDMC_TRIG_TIME=t.number("LNDMC_TRIG_TIME", d.LNDMC_TRIG_TIME, lo=0.0, hi=10.0),
+        LNDMC_Z_VEL_MAX=t.number("LNDMC_Z_VEL_MAX", d.LNDMC_Z_VEL_MAX, lo=0.0, lo_open=True, hi=5.0),
+        vision_timeout_s=t.number("vision_timeout_s", d.vision_timeout_s, lo=0.0, lo_open=True, hi=10.0),
+        require_vision_to_arm=t.boolean("require_vision_to_arm", d.require_vision_to_arm),
+        system_id=t.integer("system_id", d.system_id, lo=1, hi=250),
+        home_lat_deg=t.number("home_lat_deg", d.home_lat_deg, lo=-90.0, hi=90.0),
+        home_lon_deg=t.number("home_lon_deg", d.home_lon_deg, lo=-180.0, hi=180.0),
+        home_alt_m=t.number("home_alt_m", d.home_alt_m, lo=-500.0, hi=9000.0),
+    )
+    t.reject_unknown()
+    if system_id is not None:
+        p = AutopilotParams(**{**p.__dict__, "system_id": system_id})
+    return p
+
+
+# --- inputs -------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CommandLong:
+    """A COMMAND_LONG (or COMMAND_INT, with x/y/z as params 5-7) as the autopilot sees it."""
+
+    command: int
+    params: tuple[float, float, float, float, float, float, float]
+    source_system: int = 255
+    source_component: int = 190
+    target_system: int = 0
+    target_component: int = 0
+
+
+@dataclass(frozen=True)
+class AttitudeSetpoint:
+    """A decoded SET_ATTITUDE_TARGET, still in MAVLink's frames.
+
+    Attributes:
+        time_boot_ms: the sender's timestamp, ms (the lockstep contract uses it).
+        type_mask: ATTITUDE_TARGET_TYPEMASK bits.
+        q_ned_frd: attitude quaternion [w, x, y, z], FRD body -> NED world.
+        body_rate_frd_rad_s: roll, pitch, yaw rate, FRD, rad/s.
+        thrust_normalized: collective thrust in [0, 1].
+    """
+
+    time_boot_ms: int
+    type_mask: int
+    q_ned_frd: np.ndarray
+    body_rate_frd_rad_s: np.ndarray
+    thrust_normalized: float
+
+
+@dataclass(frozen=True)
+class VisionOdometry:
+    """An ODOMETRY from the app (external vision), MAVLink frames.
+
+    Attributes:
+        time_usec: the sender's timestamp, us.
+        position_ned_m: position, NED, m.
+        q_ned_frd: attitude [w, x, y, z], FRD -> NED.
+        estimator_type: MAV_ESTIMATOR_TYPE (2 VISION, 3 VIO, 6 MOCAP...).
+    """
+
+    time_usec: int
+    position_ned_m: np.ndarray
+    q_ned_frd: np.ndarray
+    estimator_type: int
+
+
+# --- outputs ------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CommandAck:
+    command: int
+    result: MAV_RESULT
+    target_system: int
+    target_component: int
+
+
+@dataclass(frozen=True)
+class StatusText:
+    """STATUSTEXT: severity is MAV_SEVERITY (2 critical, 4 warning, 6 info)."""
+
+    severity: int
+    text: str
+
+
+@dataclass(frozen=True)
+class MessageRequest:
+    """Send message ``message_id`` once now (REQUEST_MESSAGE and its ancestors)."""
+
+    message_id: int
+
+
+@dataclass(frozen=True)
+class MessageInterval:
+    """Stream ``message_id`` every ``interval_us`` (0 = default rate, -1 = stop)."""
+
+    message_id: int
+    interval_us: int
+
+
+@dataclass(frozen=True)
+class GripperAction:
+    """MAV_CMD_DO_GRIPPER: ``grab`` True to grab, False to release."""
+
+    instance: int
+    grab: bool
+
+
+@dataclass(frozen=True)
+class IdleDemand:
+    """Motors off (``armed`` False) or spinning at idle on the ground (``armed`` True)."""
+
+    armed: bool
+
+
+@dataclass(frozen=True)
+class AttitudeDemand:
+    """Attitude + thrust (+ body-rate feed-forward): the inner loop's eq. (59) input.
+
+    Attributes:
+        attitude_q_enu_flu: R_d, [w, x, y, z], FLU -> ENU.
+        body_rate_ff_flu_rad_s: feed-forward angular velocity in the desired frame (D Omega D), FLU, rad/s.
+        thrust_n: collective thrust, N.
+    """
+
+    attitude_q_enu_flu: np.ndarray
+    body_rate_ff_flu_rad_s: np.ndarray
+    thrust_n: float
+
+
+@dataclass(frozen=True)
+class RateDemand:
+    """Body rates + thrust (SET_ATTITUDE_TARGET with the attitude ignored).
+
+    Attributes:
+        body_rate_flu_rad_s: FLU, rad/s.
+        thrust_n: N.
+    """
+
+    body_rate_flu_rad_s: np.ndarray
+    thrust_n: float
+
+
+@dataclass(frozen=True)
+class PositionDemand:
+    """What PX4's position controller is asked in hold, takeoff and land.
+
+    Attributes:
+        position_enu_m: position setpoint, ENU, m.
+        velocity_enu_m_s: velocity feed-forward, ENU, m/s.
+        yaw_rad: heading about ENU z, rad.
+        track_z: False to ignore the z position and fly ``velocity_enu_m_s[2]`` (landing).
+        max_climb_m_s: largest upward speed, m/s.
+    """
+
+    position_enu_m: np.ndarray
+    velocity_enu_m_s: np.ndarray
+    yaw_rad: float
+    track_z: bool = True
+    max_climb_m_s: float = 3.0
+
+
+Demand = IdleDemand | AttitudeDemand | RateDemand | PositionDemand
+
+
+@dataclass
+class _Hold:
+    position_enu_m: np.ndarray
+    yaw_rad: float
+
+
+class Autopilot:
+    """PX4's mode, arming and failsafe logic for one vehicle.
+
+    Args:
+        params: the PX4 parameters.
+        normalized_to_newtons: the vehicle's thrust model, normalized [0, 1] -> N.
+        initial_position_enu_m: where the vehicle boots (home), ENU, m.
+
+    Call order per simulation step (all times in simulated seconds, ``t_s``):
+    ``handle_*`` for each message received, then :meth:`update` once, which
+    returns the demand. :meth:`drain` hands out what must be sent.
+    """
+
+    def __init__(
+        self,
+        params: AutopilotParams,
+        normalized_to_newtons: Callable[[float], float],
+        initial_position_enu_m: np.ndarray | None = None,
+        initial_yaw_rad: float = 0.0,
+    ) -> None:
+        self.params = params
+        self._to_newtons = normalized_to_newtons
+        self.armed = False
+        self.user_intention = NavState.POSCTL
+        self.nav_state = NavState.POSCTL
+        self.home_enu_m = np.zeros(3) if initial_position_enu_m is None else np.array(initial_position_enu_m, float)
+        self._position_enu_m = self.home_enu_m.copy()
+        self._velocity_enu_m_s = np.zeros(3)
+        self._yaw_rad = float(initial_yaw_rad)
+        self.landed = True
+        self._ground_since_s: float | None = 0.0
+        self._landed_since_s: float | None = 0.0
+        self._armed_at_s: float | None = None
+        self._taken_off_since_arming = False
+        self._last_setpoint_s: float | None = None
+        self.last_setpoint: AttitudeSetpoint | None = None
+        self._last_vision_s: float | None = None
+        self.last_vision: VisionOdometry | None = None
+        self.vision_ok = False
+        self.failsafe = False
+        self._failsafe_since_s: float | None = None
+        self._hold: _Hold | None = None
+        self._takeoff_target_z_m: float | None = None
+        self.killed = False
+        self._t_s = 0.0
+        self._out: list = []
+
+    # --- status the telemetry reads --------------------------------------------
+
+    @property
+    def custom_mode(self) -> int:
+        return custom_mode_of(self.nav_state)
+
+    @property
+    def base_mode(self) -> int:
+        """HEARTBEAT base_mode as PX4 fills it."""
+        m = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        if self.armed:
+            m |= MAV_MODE_FLAG_SAFETY_ARMED
+        s = self.nav_state
+        if s in (NavState.MANUAL, NavState.ACRO, NavState.STAB, NavState.ALTCTL, NavState.POSCTL):
+            m |= MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
+        if s not in (NavState.MANUAL, NavState.ACRO):
+            m |= MAV_MODE_FLAG_STABILIZE_ENABLED
+        if s in (NavState.POSCTL, NavState.OFFBOARD) or s.value[0] == 4:
+            m |= MAV_MODE_FLAG_GUIDED_ENABLED
+        if s.value[0] == 4 or s is NavState.OFFBOARD:
+            m |= MAV_MODE_FLAG_AUTO_ENABLED
+        return m
+
+    @property
+    def system_status(self) -> int:
+        """MAV_STATE: 3 standby, 4 active, 5 critical (failsafe)."""
+        if self.failsafe:
+            return 5
+        return 4 if self.armed else 3
+
+    @property
+    def landed_state(self) -> LandedState:
+        if self.landed:
+            return LandedState.ON_GROUND
+        if self.nav_state is NavState.AUTO_TAKEOFF:
+            return LandedState.TAKEOFF
+        if self.nav_state is NavState.AUTO_LAND:
+            return LandedState.LANDING
+        return LandedState.IN_AIR
+
+    def offboard_signal_ok(self, t_s: float) -> bool:
+        """PX4's offboard check: the last setpoint is younger than COM_OF_LOSS_T."""
+        return self._last_setpoint_s is not None and (t_s - self._last_setpoint_s) < self.params.COM_OF_LOSS_T
+
+    def drain(self) -> list:
+        """Every CommandAck, StatusText, MessageRequest, MessageInterval, GripperAction since the last call."""
+        out, self._out = self._out, []
+        return out
+
+    # --- inputs ----------------------------------------------------------------
+
+    def handle_attitude_target(self, t_s: float, sp: AttitudeSetpoint) -> None:
+        """A SET_ATTITUDE_TARGET arrived at ``t_s``; it refreshes the offboard signal."""
+        q = np.asarray(sp.q_ned_frd, dtype=float)
+        if not (sp.type_mask & TYPEMASK_ATTITUDE_IGNORE):
+            if not np.all(np.isfinite(q)) or float(q @ q) < 1e-6:
+                return  # PX4 drops setpoints with an invalid quaternion
+        if not math.isfinite(sp.thrust_normalized):
+            return
+        self._last_setpoint_s = t_s
+        self.last_setpoint = sp
+        if self.failsafe and self.user_intention is NavState.OFFBOARD:
+            self._clear_failsafe(t_s, "Offboard setpoints regained")
+
+    def handle_odometry(self, t_s: float, odom: VisionOdometry) -> None:
+        """An ODOMETRY from the app: taken as external vision if it carries a finite position."""
+        if not np.all(np.isfinite(odom.position_ned_m)):
+            return
+        self._last_vision_s = t_s
+        self.last_vision = odom
+
+    def handle_command(self, t_s: float, cmd: CommandLong) -> CommandAck:
+        """Execute a command and return (and queue) its acknowledgement."""
+        self._t_s = t_s
+        mark = len(self._out)
+        result = self._execute(t_s, cmd)
+        ack = CommandAck(cmd.command, result, cmd.source_system, cmd.source_component)
+        self._out.insert(mark, ack)  # the ACK goes out before the texts the command produced
+        return ack
+
+    # --- the step ----------------------------------------------------------------
+
+    def update(
+        self,
+        t_s: float,
+        position_enu_m: np.ndarray,
+        velocity_enu_m_s: np.ndarray,
+        yaw_rad: float,
+        on_ground: bool,
+    ) -> Demand:
+        """Advance the state machine to ``t_s`` with the vehicle's estimate, return the demand.
+
+        Args:
+            t_s: simulated time, s.
+            position_enu_m, velocity_enu_m_s: the estimate, ENU.
+            yaw_rad: heading about ENU z, rad.
+            on_ground: ground contact (the physics' touchdown), the land detector's input.
+        """
+        self._t_s = t_s
+        self._position_enu_m = np.asarray(position_enu_m, dtype=float)
+        self._velocity_enu_m_s = np.asarray(velocity_enu_m_s, dtype=float)
+        self._yaw_rad = float(yaw_rad)
+        self._update_vision(t_s)
+        self._update_land_detector(t_s, on_ground)
+        self._update_offboard_failsafe(t_s)
+        self._update_auto_disarm(t_s)
+        self._update_mode_completion(t_s)
+        return self._demand(t_s)
+
+    # --- internals -----------------------------------------------------------------
+
+    def _text(self, severity: int, text: str) -> None:
+        self._out.append(StatusText(severity, text))
+
+    def _execute(self, t_s: float, cmd: CommandLong) -> MAV_RESULT:
+        p = cmd.params
+        c = cmd.command
+        if c == MAV_CMD.COMPONENT_ARM_DISARM:
+            action = round(p[0]) if math.isfinite(p[0]) else -1
+            forced = math.isfinite(p[1]) and round(p[1]) == FORCE_MAGIC
+            if action == 1:
+                return self._arm(t_s)
+            if action == 0:
+                return self._disarm(t_s, forced, "external command")
+            self._text(2, f"Unsupported ARM_DISARM param: {p[0]:.3f}")
+            return MAV_RESULT.UNSUPPORTED
+        if c == MAV_CMD.DO_SET_MODE:
+            return self._set_mode_command(t_s, p)
+        if c == MAV_CMD.NAV_TAKEOFF:
+            alt_amsl = p[6]
+            if math.isfinite(alt_amsl):
+                target_z = self.home_enu_m[2] + (alt_amsl - self.params.home_alt_m)
+            else:
+                target_z = self.home_enu_m[2] + self.params.MIS_TAKEOFF_ALT
+            if not self._change_intention(t_s, NavState.AUTO_TAKEOFF):
+                return MAV_RESULT.TEMPORARILY_REJECTED
+            self._takeoff_target_z_m = float(target_z)
+            return MAV_RESULT.ACCEPTED
+        if c == MAV_CMD.NAV_LAND:
+            if not self._change_intention(t_s, NavState.AUTO_LAND):
+                return MAV_RESULT.TEMPORARILY_REJECTED
+            self._text(6, "Landing at current position")
+            return MAV_RESULT.ACCEPTED
+        if c == MAV_CMD.DO_FLIGHTTERMINATION:
+            if p[0] > 0.5:
+                if not self.armed:
+                    return MAV_RESULT.DENIED
+                self._kill(t_s, "flight termination")
+                return MAV_RESULT.ACCEPTED
+            return MAV_RESULT.DENIED
+        if c == MAV_CMD.DO_GRIPPER:
+            action = round(p[1]) if math.isfinite(p[1]) else -1
+            if action not in (0, 1):
+                return MAV_RESULT.DENIED
+            self._out.append(GripperAction(int(p[0]) if math.isfinite(p[0]) else 0, grab=(action == 1)))
+            return MAV_RESULT.ACCEPTED
+        if c == MAV_CMD.SET_MESSAGE_INTERVAL:
+            if not math.isfinite(p[0]) or not math.isfinite(p[1]):
+                return MAV_RESULT.DENIED
+            self._out.append(MessageInterval(int(p[0]), int(p[1])))
+            return MAV_RESULT.ACCEPTED
+        if c == MAV_CMD.REQUEST_MESSAGE:
+            if not math.isfinite(p[0]):
+                return MAV_RESULT.DENIED
+            self._out.append(MessageRequest(int(p[0])))
+            return MAV_RESULT.ACCEPTED
+        if c == MAV_CMD.REQUEST_AUTOPILOT_CAPABILITIES:
+            self._out.append(MessageRequest(MSG_ID_AUTOPILOT_VERSION))
+            return MAV_RESULT.ACCEPTED
+        if c == MAV_CMD.GET_HOME_POSITION:
+            self._out.append(MessageRequest(MSG_ID_HOME_POSITION))
+            return MAV_RESULT.ACCEPTED
+        return MAV_RESULT.UNSUPPORTED
+
+    def _set_mode_command(self, t_s: float, p) -> MAV_RESULT:
+        base_mode = int(p[0]) if math.isfinite(p[0]) else 0
+        main = int(p[1]) if math.isfinite(p[1]) else 0
+        sub = int(p[2]) if math.isfinite(p[2]) else 0
+        desired: NavState | None = None
+        if base_mode & MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            if main == 4:
+                desired = _BY_MAIN_SUB.get((4, sub)) if sub > 0 else NavState.AUTO_MISSION
+                if desired is None:
+                    self._text(3, "Unsupported auto mode")
+                    return MAV_RESULT.TEMPORARILY_REJECTED
+            else:
+                desired = _BY_MAIN_SUB.get((main, 0))
+        else:
+            if base_mode & MAV_MODE_FLAG_AUTO_ENABLED:
+                desired = NavState.AUTO_MISSION
+            elif base_mode & MAV_MODE_FLAG_MANUAL_INPUT_ENABLED:
+                if base_mode & MAV_MODE_FLAG_GUIDED_ENABLED:
+                    desired = NavState.POSCTL
+                elif base_mode & MAV_MODE_FLAG_STABILIZE_ENABLED:
+                    desired = NavState.STAB
+                else:
+                    desired = NavState.MANUAL
+        if desired is None:
+            return MAV_RESULT.ACCEPTED  # PX4: nothing to change is not a failure
+        if desired is NavState.AUTO_TAKEOFF:
+            self._takeoff_target_z_m = float(self.home_enu_m[2] + self.params.MIS_TAKEOFF_ALT)
+        return MAV_RESULT.ACCEPTED if self._change_intention(t_s, desired) else MAV_RESULT.TEMPORARILY_REJECTED
+
+    def _can_run(self, t_s: float, state: NavState) -> bool:
+        if state not in _RUNNABLE:
+            return False
+        if state is NavState.OFFBOARD:
+            return self.offboard_signal_ok(t_s)
+        return True
+
+    def _change_intention(self, t_s: float, state: NavState) -> bool:
+        if not self._can_run(t_s, state):
+            if state is NavState.OFFBOARD:
+                self._text(2, "Switching to Offboard is currently not available: no offboard signal")
+            else:
+                self._text(2, f"Switching to {state.label} is currently not available")
+            return False
+        self.user_intention = state
+        if self.failsafe:
+            self._clear_failsafe(t_s, None)
+        self._enter(t_s, state)
+        return True
+
+    def _enter(self, t_s: float, state: NavState) -> None:
+        if state is self.nav_state and self._hold is not None:
+            return
+        self.nav_state = state
+        # position setpoint captured on entry, as PX4's hold and land do
+        self._hold = _Hold(self._position_enu_m.copy(), self._yaw_rad)
+
+    def _arm(self, t_s: float) -> MAV_RESULT:
+        if self.armed:
+            return MAV_RESULT.ACCEPTED
+        if not self._can_run(t_s, self.nav_state):
+            self._text(2, f"Arming denied: {self.nav_state.label} cannot run")
+            return MAV_RESULT.TEMPORARILY_REJECTED
+        if self.params.require_vision_to_arm and not self.vision_ok:
+            self._text(2, "Arming denied: no vision position estimate")
+            return MAV_RESULT.TEMPORARILY_REJECTED
+        self.armed = True
+        self.killed = False
+        self._armed_at_s = t_s
+        self._taken_off_since_arming = False
+        self._hold = _Hold(self._position_enu_m.copy(), self._yaw_rad)
+        self._text(6, "Armed by external command")
+        return MAV_RESULT.ACCEPTED
+
+    def _disarm(self, t_s: float, forced: bool, reason: str) -> MAV_RESULT:
+        if not self.armed:
+            return MAV_RESULT.ACCEPTED
+        if not forced and not self.landed:
+            self._text(2, "Disarming denied: not landed")
+            return MAV_RESULT.TEMPORARILY_REJECTED
+        if forced and not self.landed:
+            self.killed = True
+        self._do_disarm(t_s, reason)
+        return MAV_RESULT.ACCEPTED
+
+    def _do_disarm(self, t_s: float, reason: str) -> None:
+        self.armed = False
+        self._armed_at_s = None
+        self._taken_off_since_arming = False
+        if self.failsafe:
+            self._clear_failsafe(t_s, None)
+        # PX4's user intention survives disarming except for modes that end with the flight
+        if self.user_intention in (NavState.AUTO_LAND, NavState.AUTO_TAKEOFF):
+            self.user_intention = NavState.AUTO_LOITER
+        self._enter(t_s, self.user_intention if self._can_run(t_s, self.user_intention) else NavState.AUTO_LOITER)
+        self._text(6, f"Disarmed by {reason}")
+
+    def _kill(self, t_s: float, reason: str) -> None:
+        self.killed = True
+        self._do_disarm(t_s, reason)
+
+    def _start_failsafe(self, t_s: float, text: str) -> None:
+        self.failsafe = True
+        self._failsafe_since_s = t_s
+        self._text(4, text)
+        self._enter(t_s, NavState.AUTO_LOITER)
+
+    def _clear_failsafe(self, t_s: float, text: str | None) -> None:
+        self.failsafe = False
+        self._failsafe_since_s = None
+        if text:
+            self._text(6, text)
+        if self._can_run(t_s, self.user_intention):
+            self._enter(t_s, self.user_intention)
+
+    def _update_vision(self, t_s: float) -> None:
+        fresh = self._last_vision_s is not None and (t_s - self._last_vision_s) < self.params.vision_timeout_s
+        if fresh != self.vision_ok:
+            self.vision_ok = fresh
+            if fresh:
+                self._text(6, "Vision odometry: fusion started")
+            elif self._last_vision_s is not None:
+                self._text(4, "Vision odometry lost: stale for more than %.2f s" % self.params.vision_timeout_s)
+
+    def _update_land_detector(self, t_s: float, on_ground: bool) -> None:
+        slow = float(np.linalg.norm(self._velocity_enu_m_s)) < self.params.LNDMC_Z_VEL_MAX
+        if on_ground and slow:
+            if self._ground_since_s is None:
+                self._ground_since_s = t_s
+        else:
+            self._ground_since_s = None
+        if self.landed:
+            if not on_ground and self.armed:
+                self.landed = False
+                self._landed_since_s = None
+                self._taken_off_since_arming = True
+                if self.nav_state is not NavState.AUTO_TAKEOFF:
+                    self._text(6, "Takeoff detected")
+        elif self._ground_since_s is not None and t_s - self._ground_since_s >= self.params.LNDMC_TRIG_TIME:
+            self.landed = True
+            self._landed_since_s = t_s
+            self._text(6, "Landing detected")
+
+    def _update_offboard_failsafe(self, t_s: float) -> None:
+        if self.user_intention is not NavState.OFFBOARD:
+            return
+        if not self.failsafe and not self.offboard_signal_ok(t_s):
+            if self.armed:
+                self._start_failsafe(t_s, "Failsafe activated: no offboard signal, holding")
+            else:
+                # disarmed: nothing to protect; drop to hold like PX4's mode fallback
+                self.user_intention = NavState.AUTO_LOITER
+                self._enter(t_s, NavState.AUTO_LOITER)
+            return
+        if self.failsafe and self._failsafe_since_s is not None:
+            if t_s - self._failsafe_since_s >= self.params.COM_FAIL_ACT_T and self.nav_state is NavState.AUTO_LOITER:
+                act = self.params.COM_OBL_RC_ACT
+                if act == 5:
+                    return
+                if act == 7:
+                    self._text(2, "Failsafe: disarming (offboard loss)")
+                    self._kill(t_s, "failsafe")
+                    return
+                if act == 6:
+                    self._text(2, "Failsafe: flight termination (offboard loss)")
+                    self._kill(t_s, "failsafe")
+                    return
+                self._text(4, "Failsafe: landing (offboard loss)")
+                self._enter(t_s, NavState.AUTO_LAND)
+
+    def _update_auto_disarm(self, t_s: float) -> None:
+        if not self.armed:
+            return
+        if (
+            self.landed
+            and self._taken_off_since_arming
+            and self.params.COM_DISARM_LAND > 0
+            and self._landed_since_s is not None
+            and t_s - self._landed_since_s >= self.params.COM_DISARM_LAND
+        ):
+            self._do_disarm(t_s, "landing")
+            return
+        if (
+            self.landed
+            and not self._taken_off_since_arming
+            and self.params.COM_DISARM_PRFLT > 0
+            and self._armed_at_s is not None
+            and t_s - self._armed_at_s >= self.params.COM_DISARM_PRFLT
+        ):
+            self._do_disarm(t_s, "auto preflight disarming")
+
+    def _update_mode_completion(self, t_s: float) -> None:
+        if self.nav_state is NavState.AUTO_TAKEOFF and self.armed and self._takeoff_target_z_m is not None:
+            if self._position_enu_m[2] >= self._takeoff_target_z_m - 0.1:
+                self._text(6, "Takeoff complete, holding")
+                self.user_intention = NavState.AUTO_LOITER
+                self._enter(t_s, NavState.AUTO_LOITER)
+                self._hold = _Hold(
+                    np.array([*self._hold.position_enu_m[:2], self._takeoff_target_z_m]), self._hold.yaw_rad
+                )
+
+    def _demand(self, t_s: float) -> Demand:
+        if not self.armed:
+            return IdleDemand(armed=False)
+        s = self.nav_state
+        if s is NavState.OFFBOARD and self.last_setpoint is not None:
+            return self._offboard_demand(self.last_setpoint)
+        hold = self._hold or _Hold(self._position_enu_m.copy(), self._yaw_rad)
+        if s is NavState.AUTO_TAKEOFF:
+            target_z = self._takeoff_target_z_m if self._takeoff_target_z_m is not None else hold.position_enu_m[2]
+            pos = np.array([hold.position_enu_m[0], hold.position_enu_m[1], target_z])
+            return PositionDemand(pos, np.zeros(3), hold.yaw_rad, True, self.params.MPC_TKO_SPEED)
+        if self.landed:
+            # hold, land and position mode do not take off by themselves
+            return IdleDemand(armed=True)
+        if s is NavState.AUTO_LAND:
+            pos = np.array([hold.position_enu_m[0], hold.position_enu_m[1], self._position_enu_m[2]])
+            vel = np.array([0.0, 0.0, -self.params.MPC_LAND_SPEED])
+            return PositionDemand(pos, vel, hold.yaw_rad, track_z=False)
+        return PositionDemand(hold.position_enu_m.copy(), np.zeros(3), hold.yaw_rad)
+
+    def _offboard_demand(self, sp: AttitudeSetpoint) -> Demand:
+        thrust_n = float(self._to_newtons(min(max(sp.thrust_normalized, 0.0), 1.0)))
+        rates_frd = np.array(
+            [
+                0.0 if sp.type_mask & TYPEMASK_ROLL_RATE_IGNORE else sp.body_rate_frd_rad_s[0],
+                0.0 if sp.type_mask & TYPEMASK_PITCH_RATE_IGNORE else sp.body_rate_frd_rad_s[1],
+                0.0 if sp.type_mask & TYPEMASK_YAW_RATE_IGNORE else sp.body_rate_frd_rad_s[2],
+            ],
+            dtype=float,
+        )
+        rates_flu = frames.frd_to_flu(rates_frd)
+        if sp.type_mask & TYPEMASK_ATTITUDE_IGNORE:
+            return RateDemand(rates_flu, thrust_n)
+        q_enu_flu = frames.quat_ned_frd_to_enu_flu(np.asarray(sp.q_ned_frd, dtype=float))
+        return AttitudeDemand(q_enu_flu, rates_flu, thrust_n)
+
+
+def load_sitl_config(path: str | Path) -> dict:
+    """Parse a ``configs/sitl/*.toml`` file (sections are read by their modules)."""
+    return load_toml(path)

@@ -1,0 +1,437 @@
+"""MAVLink I/O of the stub: UDP links (pymavlink, MAVLink 2), signing, telemetry rates.
+
+* :class:`UdpLink` binds a local UDP port and sends to a fixed remote address, as
+  PX4 SITL's ``mavlink start -u 14580 -o 14540`` does (onboard link: bound to
+  14580, sending to 14540; GCS link: bound to 18570, sending to 14550).
+* Signing (MAVLink 2, off by default): with a 32-byte key the link signs every
+  message it sends and drops every received message that is unsigned or wrongly
+  signed, except HEARTBEAT and RADIO_STATUS, which PX4 also accepts unsigned so
+  a GCS can still discover the vehicle.
+* :class:`MessageScheduler` streams telemetry at PX4's onboard-mode rates,
+  changeable with MAV_CMD_SET_MESSAGE_INTERVAL; times are simulated seconds.
+* :func:`encode_telemetry` turns a :class:`TelemetrySnapshot` into messages, in
+  NED/FRD through :mod:`offboard.frames`; ``time_boot_ms`` is simulated time.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import socket
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+from offboard import frames  # noqa: E402
+from sitl_stub.autopilot import AttitudeSetpoint, CommandLong, VisionOdometry  # noqa: E402
+
+__all__ = [
+    "UdpLink",
+    "MessageScheduler",
+    "TelemetrySnapshot",
+    "DEFAULT_RATES_HZ",
+    "encode_telemetry",
+    "decode_command",
+    "decode_attitude_target",
+    "decode_odometry",
+    "load_signing_key",
+    "time_boot_ms",
+    "mavlink2",
+]
+
+UNSIGNED_ALLOWED = frozenset({mavlink2.MAVLINK_MSG_ID_HEARTBEAT, mavlink2.MAVLINK_MSG_ID_RADIO_STATUS})
+
+# PX4 "onboard" mode stream rates (mavlink_main.cpp, MAVLINK_MODE_ONBOARD), Hz.
+DEFAULT_RATES_HZ: dict[str, float] = {
+    "HEARTBEAT": 1.0,
+    "ATTITUDE_QUATERNION": 50.0,
+    "LOCAL_POSITION_NED": 30.0,
+    "ODOMETRY": 30.0,
+    "SYS_STATUS": 5.0,
+    "EXTENDED_SYS_STATE": 5.0,
+    "BATTERY_STATUS": 0.5,
+    "ATTITUDE_TARGET": 10.0,
+    "HOME_POSITION": 0.5,
+}
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """A 32-byte MAVLink 2 secret key from a file: 64 hex digits (text) or 32 raw bytes."""
+    data = Path(path).read_bytes()
+    text = data.strip()
+    try:
+        if len(text) == 64:
+            return bytes.fromhex(text.decode("ascii"))
+    except (UnicodeDecodeError, ValueError):
+        pass
+    if len(data) == 32:
+        return data
+    raise ValueError(f"{path}: a signing key is 64 hex digits or 32 raw bytes, got {len(data)} bytes")
+
+
+class UdpLink:
+    """One MAVLink 2 UDP link: bound locally, sending to a fixed remote.
+
+    Args:
+        name: label for logs (``onboard``, ``gcs``).
+        local_port: UDP port to bind (0 = any free port; see :attr:`local_port`).
+        remote_port: UDP port to send to.
+        system_id, component_id: our MAVLink address.
+        bind_host, remote_host: interfaces (default loopback for both).
+        signing_key: 32-byte key to sign and require signatures; ``None`` for none.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        local_port: int,
+        remote_port: int,
+        system_id: int = 1,
+        component_id: int = 1,
+        bind_host: str = "127.0.0.1",
+        remote_host: str = "127.0.0.1",
+        signing_key: bytes | None = None,
+    ) -> None:
+        self.name = name
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.sock.bind((bind_host, local_port))
+        self.sock.setblocking(False)
+        self.local_port = self.sock.getsockname()[1]
+        self.remote = (remote_host, remote_port)
+        self.mav = mavlink2.MAVLink(self, srcSystem=system_id, srcComponent=component_id)
+        self.mav.robust_parsing = True
+        self.rejected_count = 0
+        self.received_count = 0
+        if signing_key is not None:
+            if len(signing_key) != 32:
+                raise ValueError("a MAVLink 2 signing key has 32 bytes")
+            self.mav.signing.secret_key = signing_key
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.allow_unsigned_callback = lambda _mav, msg_id: msg_id in UNSIGNED_ALLOWED
+            self.mav.signing.link_id = 0
+            epoch_2015 = 1420070400
+            import time  # noqa: PLC0415  (the signing timestamp is wall time by definition)
+
+            self.mav.signing.timestamp = int((max(time.time(), epoch_2015) - epoch_2015) * 100_000)
+
+    @property
+    def signing(self) -> bool:
+        return self.mav.signing.secret_key is not None
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def write(self, buf: bytes) -> None:
+        """pymavlink's file interface: one datagram per message."""
+        try:
+            self.sock.sendto(buf, self.remote)
+        except OSError:
+            pass  # nobody listening yet (ECONNREFUSED on loopback) is not an error for UDP
+
+    def send(self, msg) -> None:
+        """Pack (with sequence number and signature) and send one message."""
+        self.write(msg.pack(self.mav))
+
+    def receive(self) -> list:
+        """Every complete, accepted message waiting on the socket (non-blocking)."""
+        out = []
+        while True:
+            try:
+                data, _addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break
+            try:
+                msgs = self.mav.parse_buffer(data) or []
+            except mavlink2.MAVError:
+                self.rejected_count += 1
+                continue
+            for m in msgs:
+                if m.get_type() == "BAD_DATA":
+                    if "signature" in str(getattr(m, "reason", "")).lower():
+                        self.rejected_count += 1
+                    continue
+                self.received_count += 1
+                out.append(m)
+        return out
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class MessageScheduler:
+    """Which telemetry messages are due at a simulated time.
+
+    Args:
+        rates_hz: message name -> default rate, Hz (0 disables).
+    """
+
+    def __init__(self, rates_hz: dict[str, float] | None = None) -> None:
+        self.default_rates_hz = dict(DEFAULT_RATES_HZ if rates_hz is None else rates_hz)
+        self._interval_s: dict[str, float | None] = {}
+        self._next_s: dict[str, float] = {}
+        for name, hz in self.default_rates_hz.items():
+            self._interval_s[name] = 1.0 / hz if hz > 0 else None
+            self._next_s[name] = 0.0
+
+    def known(self, name: str) -> bool:
+        return name in self.default_rates_hz
+
+    def interval_s(self, name: str) -> float | None:
+        return self._interval_s.get(name)
+
+    def set_interval_us(self, name: str, interval_us: int, t_s: float) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL semantics: -1 stops, 0 restores the default."""
+        if interval_us < 0:
+            self._interval_s[name] = None
+        elif interval_us == 0:
+            hz = self.default_rates_hz.get(name, 0.0)
+            self._interval_s[name] = 1.0 / hz if hz > 0 else None
+        else:
+            self._interval_s[name] = interval_us * 1e-6
+        self._next_s[name] = t_s
+
+    def due(self, t_s: float) -> list[str]:
+        """Names whose next send time has come; each is rescheduled one interval later."""
+        out = []
+        for name, iv in self._interval_s.items():
+            if iv is None:
+                continue
+            nxt = self._next_s.get(name, t_s)
+            if t_s + 1e-9 >= nxt:
+                out.append(name)
+                # keep the phase, but never queue a burst after a pause
+                nxt += iv
+                self._next_s[name] = nxt if nxt > t_s else t_s + iv
+        return out
+
+
+@dataclass(frozen=True)
+class TelemetrySnapshot:
+    """Everything the telemetry encoders need, in the project's frames (ENU/FLU).
+
+    Attributes:
+        t_s: simulated time, s (``time_boot_ms``/``time_usec`` derive from it).
+        position_enu_m, velocity_enu_m_s, attitude_q_enu_flu, omega_flu_rad_s: the estimate.
+        home_enu_m: home position, ENU, m.
+        custom_mode, base_mode, system_status: HEARTBEAT fields.
+        landed_state: MAV_LANDED_STATE.
+        vision_ok, vision_seen: external-vision health (fresh) and presence (ever received).
+        battery_voltage_v, battery_current_a, battery_remaining: battery (remaining in [0, 1]).
+        target_q_enu_flu, target_body_rate_flu_rad_s, target_thrust_normalized, target_type_mask:
+            the attitude setpoint in force (ATTITUDE_TARGET).
+        home_lat_deg, home_lon_deg, home_alt_m: geodetic home.
+    """
+
+    t_s: float
+    position_enu_m: np.ndarray
+    velocity_enu_m_s: np.ndarray
+    attitude_q_enu_flu: np.ndarray
+    omega_flu_rad_s: np.ndarray
+    home_enu_m: np.ndarray
+    custom_mode: int
+    base_mode: int
+    system_status: int
+    landed_state: int
+    vision_ok: bool
+    vision_seen: bool
+    battery_voltage_v: float
+    battery_current_a: float
+    battery_remaining: float
+    target_q_enu_flu: np.ndarray
+    target_body_rate_flu_rad_s: np.ndarray
+    target_thrust_normalized: float
+    target_type_mask: int
+    home_lat_deg: float
+    home_lon_deg: float
+    home_alt_m: float
+
+
+_SENSORS = (
+    mavlink2.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | mavlink2.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | mavlink2.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | mavlink2.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | mavlink2.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | mavlink2.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    | mavlink2.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | mavlink2.MAV_SYS_STATUS_AHRS
+    | mavlink2.MAV_SYS_STATUS_SENSOR_BATTERY
+)
+VISION_BIT = mavlink2.MAV_SYS_STATUS_SENSOR_VISION_POSITION
+
+
+def time_boot_ms(t_s: float) -> int:
+    """``time_boot_ms`` of simulated time ``t_s`` (rounded to the nearest ms, so tick times are exact)."""
+    return int(math.floor(t_s * 1000.0 + 0.5)) & 0xFFFFFFFF
+
+
+def _f32(x) -> list[float]:
+    return [float(v) for v in x]
+
+
+def encode_telemetry(mav: mavlink2.MAVLink, name: str, s: TelemetrySnapshot):
+    """The message ``name`` for snapshot ``s`` (``None`` if the stub does not produce it)."""
+    t_ms = time_boot_ms(s.t_s)
+    t_us = int(round(s.t_s * 1e6))
+    if name == "HEARTBEAT":
+        return mav.heartbeat_encode(
+            mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, s.base_mode, s.custom_mode, s.system_status
+        )
+    if name == "ATTITUDE_QUATERNION":
+        q = frames.quat_enu_flu_to_ned_frd(s.attitude_q_enu_flu)
+        w = frames.flu_to_frd(s.omega_flu_rad_s)
+        return mav.attitude_quaternion_encode(t_ms, *_f32(q), *_f32(w), [0.0, 0.0, 0.0, 0.0])
+    if name == "ATTITUDE":
+        q = frames.quat_enu_flu_to_ned_frd(s.attitude_q_enu_flu)
+        roll, pitch, yaw = frames.euler_zyx_from_rotmat(frames.quat_to_rotmat(q))
+        w = frames.flu_to_frd(s.omega_flu_rad_s)
+        return mav.attitude_encode(t_ms, roll, pitch, yaw, *_f32(w))
+    if name == "LOCAL_POSITION_NED":
+        p = frames.enu_to_ned(s.position_enu_m - s.home_enu_m)
+        v = frames.enu_to_ned(s.velocity_enu_m_s)
+        return mav.local_position_ned_encode(t_ms, *_f32(p), *_f32(v))
+    if name == "ODOMETRY":
+        p = frames.enu_to_ned(s.position_enu_m - s.home_enu_m)
+        q = frames.quat_enu_flu_to_ned_frd(s.attitude_q_enu_flu)
+        # PX4 sends the velocity in the body frame (MAV_FRAME_BODY_FRD)
+        R = frames.quat_to_rotmat(s.attitude_q_enu_flu)
+        v_body = frames.flu_to_frd(R.T @ s.velocity_enu_m_s)
+        w = frames.flu_to_frd(s.omega_flu_rad_s)
+        nan21 = [float("nan")] * 21
+        return mav.odometry_encode(
+            t_us,
+            mavlink2.MAV_FRAME_LOCAL_NED,
+            mavlink2.MAV_FRAME_BODY_FRD,
+            *_f32(p),
+            _f32(q),
+            *_f32(v_body),
+            *_f32(w),
+            nan21,
+            nan21,
+            0,
+            mavlink2.MAV_ESTIMATOR_TYPE_AUTOPILOT,
+            100,
+        )
+    if name == "SYS_STATUS":
+        present = _SENSORS | (VISION_BIT if s.vision_seen else 0)
+        health = _SENSORS | (VISION_BIT if s.vision_ok else 0)
+        return mav.sys_status_encode(
+            present,
+            present,
+            health,
+            250,
+            int(s.battery_voltage_v * 1000),
+            int(s.battery_current_a * 100),
+            int(round(s.battery_remaining * 100)),
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
+    if name == "EXTENDED_SYS_STATE":
+        return mav.extended_sys_state_encode(mavlink2.MAV_VTOL_STATE_UNDEFINED, s.landed_state)
+    if name == "BATTERY_STATUS":
+        cells = [int(s.battery_voltage_v * 1000)] + [65535] * 9
+        return mav.battery_status_encode(
+            0,
+            mavlink2.MAV_BATTERY_FUNCTION_ALL,
+            mavlink2.MAV_BATTERY_TYPE_LIPO,
+            32767,
+            cells,
+            int(s.battery_current_a * 100),
+            -1,
+            -1,
+            int(round(s.battery_remaining * 100)),
+        )
+    if name == "ATTITUDE_TARGET":
+        q = frames.quat_enu_flu_to_ned_frd(s.target_q_enu_flu)
+        w = frames.flu_to_frd(s.target_body_rate_flu_rad_s)
+        return mav.attitude_target_encode(t_ms, s.target_type_mask, _f32(q), *_f32(w), float(s.target_thrust_normalized))
+    if name == "HOME_POSITION":
+        p = frames.enu_to_ned(np.zeros(3))
+        return mav.home_position_encode(
+            int(s.home_lat_deg * 1e7),
+            int(s.home_lon_deg * 1e7),
+            int(s.home_alt_m * 1000),
+            *_f32(p),
+            [1.0, 0.0, 0.0, 0.0],
+            0.0,
+            0.0,
+            0.0,
+            t_us,
+        )
+    if name == "AUTOPILOT_VERSION":
+        caps = (
+            mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+            | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+            | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+        )
+        # PX4 encodes version as major<<24 | minor<<16 | patch<<8 | type (255 = release)
+        version = (1 << 24) | (15 << 16) | (0 << 8) | 0xFF
+        return mav.autopilot_version_encode(caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1, [0] * 18)
+    return None
+
+
+MESSAGE_NAMES_BY_ID = {
+    mavlink2.MAVLINK_MSG_ID_HEARTBEAT: "HEARTBEAT",
+    mavlink2.MAVLINK_MSG_ID_ATTITUDE: "ATTITUDE",
+    mavlink2.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: "ATTITUDE_QUATERNION",
+    mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "LOCAL_POSITION_NED",
+    mavlink2.MAVLINK_MSG_ID_ODOMETRY: "ODOMETRY",
+    mavlink2.MAVLINK_MSG_ID_SYS_STATUS: "SYS_STATUS",
+    mavlink2.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: "EXTENDED_SYS_STATE",
+    mavlink2.MAVLINK_MSG_ID_BATTERY_STATUS: "BATTERY_STATUS",
+    mavlink2.MAVLINK_MSG_ID_ATTITUDE_TARGET: "ATTITUDE_TARGET",
+    mavlink2.MAVLINK_MSG_ID_HOME_POSITION: "HOME_POSITION",
+    mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION: "AUTOPILOT_VERSION",
+}
+
+
+def decode_command(msg) -> CommandLong:
+    """COMMAND_LONG or COMMAND_INT as a :class:`CommandLong` (COMMAND_INT's x, y as degE7 -> float)."""
+    if msg.get_type() == "COMMAND_INT":
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), float(msg.z))
+    else:
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+    return CommandLong(
+        int(msg.command),
+        tuple(float(p) for p in params),
+        msg.get_srcSystem(),
+        msg.get_srcComponent(),
+        int(msg.target_system),
+        int(msg.target_component),
+    )
+
+
+def decode_attitude_target(msg) -> AttitudeSetpoint:
+    return AttitudeSetpoint(
+        int(msg.time_boot_ms),
+        int(msg.type_mask),
+        np.array(msg.q, dtype=float),
+        np.array([msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate], dtype=float),
+        float(msg.thrust),
+    )
+
+
+def decode_odometry(msg) -> VisionOdometry:
+    return VisionOdometry(
+        int(msg.time_usec),
+        np.array([msg.x, msg.y, msg.z], dtype=float),
+        np.array(msg.q, dtype=float),
+        int(msg.estimator_type),
+    )
+
+
+def is_finite_quaternion(q) -> bool:
+    return all(math.isfinite(v) for v in q)

@@ -1,0 +1,418 @@
+"""PX4 mode, arming, failsafe and setpoint rules of sitl_stub.autopilot (pure, no sockets)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from offboard import frames
+from sitl_stub.autopilot import (
+    MAV_CMD,
+    MAV_RESULT,
+    AttitudeDemand,
+    AttitudeSetpoint,
+    Autopilot,
+    AutopilotParams,
+    CommandLong,
+    GripperAction,
+    IdleDemand,
+    MessageInterval,
+    MessageRequest,
+    NavState,
+    PositionDemand,
+    RateDemand,
+    StatusText,
+    VisionOdometry,
+    custom_mode_of,
+    nav_state_of,
+)
+
+DT = 0.01
+THRUST_MAX_N = 14.0
+
+
+def make(**params) -> Autopilot:
+    return Autopilot(AutopilotParams(**params), lambda c: c * THRUST_MAX_N)
+
+
+def cmd(ap: Autopilot, t: float, command: int, *params: float):
+    p = tuple(float(x) for x in params) + (0.0,) * (7 - len(params))
+    return ap.handle_command(t, CommandLong(int(command), p)).result
+
+
+def setpoint(ap: Autopilot, t: float, mask: int = 7, q=(1.0, 0.0, 0.0, 0.0), rates=(0.0, 0.0, 0.0), thrust=0.5):
+    ap.handle_attitude_target(t, AttitudeSetpoint(int(t * 1000), mask, np.array(q), np.array(rates), thrust))
+
+
+class Flight:
+    """Feed an autopilot a vehicle state step by step: on the ground or hovering at z."""
+
+    def __init__(self, ap: Autopilot) -> None:
+        self.ap = ap
+        self.t = 0.0
+        self.z = 0.0
+        self.on_ground = True
+
+    def run(self, duration_s: float, stream: bool = False, vz: float = 0.0):
+        demand = None
+        for _ in range(int(round(duration_s / DT))):
+            if stream:
+                setpoint(self.ap, self.t)
+            demand = self.ap.update(self.t, np.array([0.0, 0.0, self.z]), np.array([0.0, 0.0, vz]), 0.0, self.on_ground)
+            self.t += DT
+        return demand
+
+    def airborne(self, z: float = 2.0) -> None:
+        self.z, self.on_ground = z, False
+
+    def ground(self) -> None:
+        self.z, self.on_ground = 0.0, True
+
+
+def offboard_flying(**params):
+    ap = make(**params)
+    f = Flight(ap)
+    setpoint(ap, 0.0)
+    assert cmd(ap, 0.0, MAV_CMD.COMPONENT_ARM_DISARM, 1) == MAV_RESULT.ACCEPTED
+    assert cmd(ap, 0.0, MAV_CMD.DO_SET_MODE, 1, 6) == MAV_RESULT.ACCEPTED
+    f.airborne()
+    f.run(0.5, stream=True)
+    assert ap.nav_state is NavState.OFFBOARD and not ap.landed
+    return ap, f
+
+
+# --- custom_mode encoding ---------------------------------------------------------------
+
+
+@pytest.mark.parametrize("state", list(NavState))
+def test_custom_mode_round_trip(state):
+    """GIVEN every PX4 navigation state WHEN encoded as custom_mode THEN main mode sits in bits
+    16-23, sub mode in 24-31, and it decodes back."""
+    main, sub = state.value
+    cm = custom_mode_of(state)
+    assert (cm >> 16) & 0xFF == main and (cm >> 24) & 0xFF == sub and cm & 0xFFFF == 0
+    assert nav_state_of(cm) is state
+
+
+def test_offboard_custom_mode_is_px4_value():
+    """GIVEN OFFBOARD and AUTO.LOITER WHEN encoded THEN they are PX4's well-known numbers."""
+    assert custom_mode_of(NavState.OFFBOARD) == 393216
+    assert custom_mode_of(NavState.AUTO_LOITER) == (4 << 16) | (3 << 24)
+
+
+def test_heartbeat_base_mode_carries_armed_and_custom_flags():
+    """GIVEN a disarmed then armed autopilot WHEN base_mode is read THEN CUSTOM_MODE_ENABLED is
+    always set and SAFETY_ARMED only while armed."""
+    ap = make()
+    assert ap.base_mode & 1 and not ap.base_mode & 128
+    cmd(ap, 0.0, MAV_CMD.COMPONENT_ARM_DISARM, 1)
+    assert ap.base_mode & 1 and ap.base_mode & 128
+
+
+# --- offboard check -----------------------------------------------------------------------
+
+
+def test_offboard_rejected_without_setpoints():
+    """GIVEN no setpoint ever WHEN DO_SET_MODE OFFBOARD THEN TEMPORARILY_REJECTED (PX4's answer), mode unchanged."""
+    ap = make()
+    assert cmd(ap, 1.0, MAV_CMD.DO_SET_MODE, 1, 6) == MAV_RESULT.TEMPORARILY_REJECTED
+    assert ap.nav_state is NavState.POSCTL
+    assert any(isinstance(o, StatusText) and "Offboard" in o.text for o in ap.drain())
+
+
+def test_offboard_accepted_while_setpoints_arrive():
+    """GIVEN a setpoint younger than COM_OF_LOSS_T WHEN DO_SET_MODE OFFBOARD THEN ACCEPTED."""
+    ap = make(COM_OF_LOSS_T=0.5)
+    setpoint(ap, 1.0)
+    assert cmd(ap, 1.4, MAV_CMD.DO_SET_MODE, 1, 6) == MAV_RESULT.ACCEPTED
+    assert ap.nav_state is NavState.OFFBOARD
+
+
+def test_offboard_rejected_when_last_setpoint_is_stale():
+    """GIVEN the last setpoint older than COM_OF_LOSS_T WHEN DO_SET_MODE OFFBOARD THEN rejected."""
+    ap = make(COM_OF_LOSS_T=0.5)
+    setpoint(ap, 1.0)
+    assert cmd(ap, 1.6, MAV_CMD.DO_SET_MODE, 1, 6) == MAV_RESULT.TEMPORARILY_REJECTED
+
+
+def test_setpoint_with_invalid_quaternion_is_not_a_signal():
+    """GIVEN only setpoints with a zero quaternion (attitude used) WHEN switching to OFFBOARD THEN rejected."""
+    ap = make()
+    setpoint(ap, 1.0, mask=7, q=(0.0, 0.0, 0.0, 0.0))
+    assert cmd(ap, 1.0, MAV_CMD.DO_SET_MODE, 1, 6) == MAV_RESULT.TEMPORARILY_REJECTED
+
+
+@pytest.mark.parametrize(
+    "main,sub,expected",
+    [
+        (3, 0, NavState.POSCTL),
+        (4, 3, NavState.AUTO_LOITER),
+        (4, 6, NavState.AUTO_LAND),
+        (4, 2, NavState.AUTO_TAKEOFF),
+    ],
+)
+def test_runnable_modes_are_accepted(main, sub, expected):
+    """GIVEN a mode the stub can run WHEN DO_SET_MODE THEN ACCEPTED and the heartbeat mode follows."""
+    ap = make()
+    assert cmd(ap, 0.0, MAV_CMD.DO_SET_MODE, 1, main, sub) == MAV_RESULT.ACCEPTED
+    assert ap.nav_state is expected and nav_state_of(ap.custom_mode) is expected
+
+
+@pytest.mark.parametrize("main,sub", [(1, 0), (2, 0), (5, 0), (7, 0), (4, 4), (4, 5), (4, 77)])
+def test_modes_needing_rc_or_mission_are_rejected(main, sub):
+    """GIVEN no RC and no mission WHEN switching to MANUAL/ALTCTL/ACRO/STAB/MISSION/RTL/unknown THEN
+    TEMPORARILY_REJECTED and the mode is kept."""
+    ap = make()
+    assert cmd(ap, 0.0, MAV_CMD.DO_SET_MODE, 1, main, sub) == MAV_RESULT.TEMPORARILY_REJECTED
+    assert ap.nav_state is NavState.POSCTL
+
+
+# --- offboard loss failsafe ------------------------------------------------------------------
+
+
+def test_offboard_loss_holds_then_lands():
+    """GIVEN OFFBOARD in the air WHEN setpoints stop THEN after COM_OF_LOSS_T it holds (AUTO.LOITER,
+    failsafe) and after COM_FAIL_ACT_T more it lands."""
+    ap, f = offboard_flying(COM_OF_LOSS_T=1.0, COM_FAIL_ACT_T=2.0)
+    t_last = f.t - DT
+    f.run(0.9)
+    assert ap.nav_state is NavState.OFFBOARD
+    f.run(0.2)
+    assert ap.nav_state is NavState.AUTO_LOITER and ap.failsafe
+    assert f.t - t_last >= 1.0
+    d = f.run(1.8)
+    assert ap.nav_state is NavState.AUTO_LOITER and isinstance(d, PositionDemand) and d.track_z
+    d = f.run(0.3)
+    assert ap.nav_state is NavState.AUTO_LAND
+    assert isinstance(d, PositionDemand) and not d.track_z and d.velocity_enu_m_s[2] < 0
+
+
+def test_offboard_loss_action_hold_stays_in_hold():
+    """GIVEN COM_OBL_RC_ACT = 5 (Hold) WHEN setpoints stop THEN it holds and does not land."""
+    ap, f = offboard_flying(COM_FAIL_ACT_T=0.5, COM_OBL_RC_ACT=5)
+    f.run(3.0)
+    assert ap.nav_state is NavState.AUTO_LOITER
+
+
+def test_offboard_returns_when_setpoints_resume_during_hold():
+    """GIVEN an offboard-loss failsafe in its hold delay WHEN setpoints resume THEN back to OFFBOARD."""
+    ap, f = offboard_flying(COM_FAIL_ACT_T=5.0)
+    f.run(1.5)
+    assert ap.failsafe
+    f.run(0.1, stream=True)
+    assert ap.nav_state is NavState.OFFBOARD and not ap.failsafe
+
+
+def test_user_mode_change_clears_failsafe():
+    """GIVEN an offboard-loss failsafe WHEN the user selects AUTO.LAND THEN the failsafe clears and it lands."""
+    ap, f = offboard_flying()
+    f.run(1.5)
+    assert cmd(ap, f.t, MAV_CMD.DO_SET_MODE, 1, 4, 6) == MAV_RESULT.ACCEPTED
+    assert ap.nav_state is NavState.AUTO_LAND and not ap.failsafe
+
+
+# --- arming, disarming, kill, land detector ------------------------------------------------------
+
+
+def test_arm_and_disarm_on_ground():
+    """GIVEN a landed vehicle WHEN armed then disarmed THEN both ACCEPTED; armed on ground idles."""
+    ap = make()
+    assert cmd(ap, 0.0, MAV_CMD.COMPONENT_ARM_DISARM, 1) == MAV_RESULT.ACCEPTED
+    d = ap.update(0.01, np.zeros(3), np.zeros(3), 0.0, True)
+    assert d == IdleDemand(armed=True)
+    assert cmd(ap, 0.02, MAV_CMD.COMPONENT_ARM_DISARM, 0) == MAV_RESULT.ACCEPTED
+    assert ap.update(0.03, np.zeros(3), np.zeros(3), 0.0, True) == IdleDemand(armed=False)
+
+
+def test_arm_in_offboard_without_signal_is_rejected():
+    """GIVEN OFFBOARD selected and its setpoints gone WHEN arming THEN rejected (mode cannot run)."""
+    ap = make()
+    setpoint(ap, 0.0)
+    cmd(ap, 0.0, MAV_CMD.DO_SET_MODE, 1, 6)
+    ap.user_intention = NavState.OFFBOARD  # still selected
+    assert cmd(ap, 5.0, MAV_CMD.COMPONENT_ARM_DISARM, 1) == MAV_RESULT.TEMPORARILY_REJECTED
+
+
+def test_disarm_in_air_denied_but_kill_disarms():
+    """GIVEN a flying vehicle WHEN disarm THEN TEMPORARILY_REJECTED; WHEN disarm with param2 21196
+    (kill) THEN ACCEPTED, motors off at once."""
+    ap, f = offboard_flying()
+    assert cmd(ap, f.t, MAV_CMD.COMPONENT_ARM_DISARM, 0) == MAV_RESULT.TEMPORARILY_REJECTED
+    assert ap.armed
+    assert cmd(ap, f.t, MAV_CMD.COMPONENT_ARM_DISARM, 0, 21196) == MAV_RESULT.ACCEPTED
+    assert not ap.armed and ap.killed
+    assert f.run(DT, stream=True) == IdleDemand(armed=False)
+
+
+def test_land_detector_and_auto_disarm():
+    """GIVEN a flight WHEN it touches down and stays still THEN landed after LNDMC_TRIG_TIME and
+    disarmed COM_DISARM_LAND later."""
+    ap, f = offboard_flying(LNDMC_TRIG_TIME=1.0, COM_DISARM_LAND=2.0)
+    cmd(ap, f.t, MAV_CMD.NAV_LAND)
+    f.ground()
+    f.run(0.9)
+    assert not ap.landed
+    f.run(0.2)
+    assert ap.landed and ap.armed
+    f.run(1.8)
+    assert ap.armed
+    f.run(0.3)
+    assert not ap.armed
+
+
+def test_preflight_auto_disarm():
+    """GIVEN armed on the ground WHEN it never takes off for COM_DISARM_PRFLT THEN disarmed."""
+    ap = make(COM_DISARM_PRFLT=3.0)
+    f = Flight(ap)
+    cmd(ap, 0.0, MAV_CMD.COMPONENT_ARM_DISARM, 1)
+    f.run(2.9)
+    assert ap.armed
+    f.run(0.2)
+    assert not ap.armed
+
+
+def test_takeoff_climbs_to_takeoff_altitude_then_holds():
+    """GIVEN armed WHEN NAV_TAKEOFF (no altitude) THEN the demand targets MIS_TAKEOFF_ALT, and once
+    there the mode becomes AUTO.LOITER."""
+    ap = make(MIS_TAKEOFF_ALT=2.5)
+    f = Flight(ap)
+    cmd(ap, 0.0, MAV_CMD.COMPONENT_ARM_DISARM, 1)
+    assert cmd(ap, 0.0, MAV_CMD.NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan) == MAV_RESULT.ACCEPTED
+    d = f.run(DT)
+    assert isinstance(d, PositionDemand) and d.position_enu_m[2] == pytest.approx(2.5)
+    f.airborne(1.0)
+    f.run(0.1)
+    assert ap.nav_state is NavState.AUTO_TAKEOFF
+    f.airborne(2.45)
+    f.run(0.1)
+    assert ap.nav_state is NavState.AUTO_LOITER
+
+
+# --- SET_ATTITUDE_TARGET interpretation ---------------------------------------------------------------
+
+
+def offboard_demand(mask, q=(1.0, 0.0, 0.0, 0.0), rates=(0.0, 0.0, 0.0), thrust=0.5):
+    ap = make()
+    setpoint(ap, 0.0, mask, q, rates, thrust)
+    cmd(ap, 0.0, MAV_CMD.COMPONENT_ARM_DISARM, 1)
+    cmd(ap, 0.0, MAV_CMD.DO_SET_MODE, 1, 6)
+    setpoint(ap, 0.01, mask, q, rates, thrust)
+    return ap.update(0.01, np.zeros(3), np.zeros(3), 0.0, True)
+
+
+def test_mask_7_attitude_and_thrust_without_rates():
+    """GIVEN type_mask 7 (MAVSDK's set_attitude) WHEN in OFFBOARD THEN an attitude demand, rates
+    zeroed, the NED/FRD quaternion turned into ENU/FLU, thrust through the thrust model."""
+    q_ned = frames.quat_from_euler_zyx(0.1, -0.2, 0.3)
+    d = offboard_demand(7, q=q_ned, rates=(1.0, 2.0, 3.0), thrust=0.5)
+    assert isinstance(d, AttitudeDemand)
+    np.testing.assert_allclose(d.body_rate_ff_flu_rad_s, 0.0)
+    np.testing.assert_allclose(
+        frames.quat_to_rotmat(d.attitude_q_enu_flu),
+        frames.quat_to_rotmat(frames.quat_ned_frd_to_enu_flu(q_ned)),
+        atol=1e-12,
+    )
+    assert d.thrust_n == pytest.approx(0.5 * THRUST_MAX_N)
+
+
+def test_mask_3_keeps_yaw_rate_feed_forward():
+    """GIVEN type_mask 3 (roll, pitch rates ignored) WHEN a yaw rate of +1 rad/s FRD THEN the demand
+    carries -1 rad/s about FLU z (and no roll/pitch rate)."""
+    d = offboard_demand(3, rates=(5.0, 5.0, 1.0))
+    assert isinstance(d, AttitudeDemand)
+    np.testing.assert_allclose(d.body_rate_ff_flu_rad_s, [0.0, 0.0, -1.0])
+
+
+def test_mask_128_is_body_rates_and_thrust():
+    """GIVEN type_mask 128 (attitude ignored) WHEN rates (0.1, 0.2, 0.3) FRD THEN a rate demand
+    (0.1, -0.2, -0.3) FLU with the thrust."""
+    d = offboard_demand(128, q=(0.0, 0.0, 0.0, 0.0), rates=(0.1, 0.2, 0.3), thrust=0.25)
+    assert isinstance(d, RateDemand)
+    np.testing.assert_allclose(d.body_rate_flu_rad_s, [0.1, -0.2, -0.3])
+    assert d.thrust_n == pytest.approx(0.25 * THRUST_MAX_N)
+
+
+def test_thrust_is_clipped_to_unit_range():
+    """GIVEN a normalized thrust of 1.7 WHEN interpreted THEN it is clipped to 1 (full thrust)."""
+    d = offboard_demand(7, thrust=1.7)
+    assert d.thrust_n == pytest.approx(THRUST_MAX_N)
+
+
+# --- every command's ACK ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "command,params,result,output",
+    [
+        (MAV_CMD.COMPONENT_ARM_DISARM, (1,), MAV_RESULT.ACCEPTED, None),
+        (MAV_CMD.COMPONENT_ARM_DISARM, (0.5,), MAV_RESULT.ACCEPTED, None),  # rounds to 0 -> disarm (no-op)
+        (MAV_CMD.COMPONENT_ARM_DISARM, (3,), MAV_RESULT.UNSUPPORTED, None),
+        (MAV_CMD.DO_SET_MODE, (1, 4, 3), MAV_RESULT.ACCEPTED, None),
+        (MAV_CMD.NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, 490.0), MAV_RESULT.ACCEPTED, None),
+        (MAV_CMD.NAV_LAND, (), MAV_RESULT.ACCEPTED, None),
+        (MAV_CMD.DO_GRIPPER, (1, 1), MAV_RESULT.ACCEPTED, GripperAction(1, True)),
+        (MAV_CMD.DO_GRIPPER, (1, 0), MAV_RESULT.ACCEPTED, GripperAction(1, False)),
+        (MAV_CMD.DO_GRIPPER, (1, 5), MAV_RESULT.DENIED, None),
+        (MAV_CMD.SET_MESSAGE_INTERVAL, (31, 20000), MAV_RESULT.ACCEPTED, MessageInterval(31, 20000)),
+        (MAV_CMD.REQUEST_MESSAGE, (148,), MAV_RESULT.ACCEPTED, MessageRequest(148)),
+        (MAV_CMD.REQUEST_MESSAGE, (242,), MAV_RESULT.ACCEPTED, MessageRequest(242)),
+        (MAV_CMD.REQUEST_AUTOPILOT_CAPABILITIES, (1,), MAV_RESULT.ACCEPTED, MessageRequest(148)),
+        (MAV_CMD.GET_HOME_POSITION, (), MAV_RESULT.ACCEPTED, MessageRequest(242)),
+        (MAV_CMD.DO_FLIGHTTERMINATION, (1,), MAV_RESULT.DENIED, None),  # disarmed: nothing to terminate
+        (31000, (), MAV_RESULT.UNSUPPORTED, None),
+        (246, (1,), MAV_RESULT.UNSUPPORTED, None),
+    ],
+)
+def test_every_command_is_acknowledged(command, params, result, output):
+    """GIVEN a disarmed autopilot WHEN a command arrives THEN exactly one ACK with the expected result,
+    addressed to the sender, plus the expected side output."""
+    ap = make()
+    ack = ap.handle_command(0.0, CommandLong(int(command), tuple(map(float, params)) + (0.0,) * (7 - len(params)), 42, 190))
+    assert ack.result == result and ack.command == int(command)
+    assert (ack.target_system, ack.target_component) == (42, 190)
+    out = ap.drain()
+    assert sum(1 for o in out if o is ack or (hasattr(o, "result") and o.command == int(command))) == 1
+    if output is not None:
+        assert output in out
+
+
+def test_takeoff_altitude_is_amsl():
+    """GIVEN home at 488 m AMSL WHEN NAV_TAKEOFF to 491 m AMSL THEN the target is 3 m above home."""
+    ap = make(home_alt_m=488.0)
+    cmd(ap, 0.0, MAV_CMD.COMPONENT_ARM_DISARM, 1)
+    cmd(ap, 0.0, MAV_CMD.NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 491.0)
+    d = ap.update(0.01, np.zeros(3), np.zeros(3), 0.0, True)
+    assert d.position_enu_m[2] == pytest.approx(3.0)
+
+
+# --- vision odometry ---------------------------------------------------------------------------
+
+
+def test_vision_odometry_health_and_staleness():
+    """GIVEN ODOMETRY arriving WHEN it stops for longer than vision_timeout_s THEN vision_ok drops
+    and a warning STATUSTEXT is produced; it recovers when odometry resumes."""
+    ap = make(vision_timeout_s=0.3)
+    f = Flight(ap)
+    odom = VisionOdometry(0, np.zeros(3), np.array([1.0, 0, 0, 0]), 2)
+    for _ in range(10):
+        ap.handle_odometry(f.t, odom)
+        f.run(DT)
+    assert ap.vision_ok
+    ap.drain()
+    f.run(0.4)
+    assert not ap.vision_ok
+    assert any(isinstance(o, StatusText) and "lost" in o.text for o in ap.drain())
+    ap.handle_odometry(f.t, odom)
+    f.run(DT)
+    assert ap.vision_ok
+
+
+def test_vision_required_to_arm_when_configured():
+    """GIVEN require_vision_to_arm WHEN arming without vision THEN rejected; with fresh vision THEN accepted."""
+    ap = make(require_vision_to_arm=True)
+    assert cmd(ap, 0.0, MAV_CMD.COMPONENT_ARM_DISARM, 1) == MAV_RESULT.TEMPORARILY_REJECTED
+    ap.handle_odometry(0.0, VisionOdometry(0, np.zeros(3), np.array([1.0, 0, 0, 0]), 2))
+    ap.update(0.01, np.zeros(3), np.zeros(3), 0.0, True)
+    assert cmd(ap, 0.01, MAV_CMD.COMPONENT_ARM_DISARM, 1) == MAV_RESULT.ACCEPTED

@@ -1,0 +1,392 @@
+"""sitl_stub over real MAVLink/UDP on 127.0.0.1 with real clients: pymavlink and MAVSDK 4.x.
+
+Every wait is a bounded loop on a message or a condition; nothing sleeps for a result.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import os
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+
+from sitl_stub.autopilot import NavState  # noqa: E402
+
+pytestmark = pytest.mark.sitl
+
+KEY = bytes(range(32))
+WRONG_KEY = bytes(range(1, 33))
+
+
+def stream_setpoints(conn, n: int, thrust: float = 0.6, mask: int = 7, time_ms: int = 0):
+    for _ in range(n):
+        conn.mav.set_attitude_target_send(time_ms, 1, 1, mask, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, thrust)
+
+
+# --- heartbeat and modes --------------------------------------------------------------------------
+
+
+def test_heartbeat_is_px4_quadrotor_and_mode_names(stub_process, mav_client, mav):
+    """GIVEN the stub as a subprocess WHEN pymavlink reads its HEARTBEAT THEN it is PX4 / quadrotor,
+    disarmed, and mavutil names the modes: POSCTL at boot, OFFBOARD after the switch, LOITER (PX4's
+    AUTO.LOITER) after offboard stops."""
+    conn, port = mav_client()
+    stub_process(port, "--speed", "4")
+    hb = conn.wait_heartbeat(timeout=10)
+    assert hb is not None
+    assert hb.autopilot == mavlink2.MAV_AUTOPILOT_PX4 and hb.type == mavlink2.MAV_TYPE_QUADROTOR
+    assert hb.base_mode & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    assert not hb.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+    assert mavutil.mode_string_v10(hb) == "POSCTL"
+
+    assert mav.command(conn, 400, 1).result == mavlink2.MAV_RESULT_ACCEPTED
+    stream_setpoints(conn, 3, thrust=0.2)
+    assert mav.command(conn, 176, 1, 6).result == mavlink2.MAV_RESULT_ACCEPTED
+
+    def offboard_armed(m):
+        stream_setpoints(conn, 1, thrust=0.2)
+        return m.custom_mode == 393216 and m.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED
+
+    hb = mav.recv(conn, "HEARTBEAT", 10, offboard_armed)
+    assert hb is not None and mavutil.mode_string_v10(hb) == "OFFBOARD"
+    # offboard stop, as MAVSDK does it: stop streaming and select Hold
+    assert mav.command(conn, 176, 1, 4, 3).result == mavlink2.MAV_RESULT_ACCEPTED
+    hb = mav.recv(conn, "HEARTBEAT", 10, lambda m: (m.custom_mode >> 16) & 0xFF == 4)
+    assert hb is not None and mavutil.mode_string_v10(hb) == "LOITER"
+
+
+def test_offboard_denied_without_setpoints_over_udp(stub_inprocess, mav_client, mav):
+    """GIVEN no setpoint stream WHEN DO_SET_MODE OFFBOARD THEN COMMAND_ACK TEMPORARILY_REJECTED and a STATUSTEXT."""
+    conn, port = mav_client()
+    stub_inprocess(port, "--speed", "4")
+    assert conn.wait_heartbeat(timeout=10) is not None
+    ack = mav.command(conn, 176, 1, 6)
+    assert ack is not None and ack.result == mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
+    assert mav.recv(conn, "STATUSTEXT", 5, lambda m: "Offboard" in m.text) is not None
+
+
+# --- every command's ACK over the wire -----------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "cmd,params,result",
+    [
+        (400, (1,), mavlink2.MAV_RESULT_ACCEPTED),
+        (176, (1, 4, 3), mavlink2.MAV_RESULT_ACCEPTED),
+        (22, (0, 0, 0, math.nan, math.nan, math.nan, math.nan), mavlink2.MAV_RESULT_ACCEPTED),
+        (21, (), mavlink2.MAV_RESULT_ACCEPTED),
+        (211, (1, 1), mavlink2.MAV_RESULT_ACCEPTED),
+        (511, (32, 100000), mavlink2.MAV_RESULT_ACCEPTED),
+        (512, (242,), mavlink2.MAV_RESULT_ACCEPTED),
+        (31010, (), mavlink2.MAV_RESULT_UNSUPPORTED),
+    ],
+)
+def test_commands_are_acknowledged_over_udp(stub_inprocess, mav_client, mav, cmd, params, result):
+    """GIVEN the stub WHEN a COMMAND_LONG arrives THEN a COMMAND_ACK for it, addressed to the sender."""
+    conn, port = mav_client(source_system=200, source_component=191)
+    stub_inprocess(port, "--speed", "4")
+    assert conn.wait_heartbeat(timeout=10) is not None
+    ack = mav.command(conn, cmd, *params)
+    assert ack is not None and ack.result == result
+    assert (ack.target_system, ack.target_component) == (200, 191)
+
+
+def test_request_message_sends_autopilot_version_and_home(stub_inprocess, mav_client, mav):
+    """GIVEN the stub WHEN MAV_CMD_REQUEST_MESSAGE for AUTOPILOT_VERSION and HOME_POSITION THEN both
+    messages arrive, AUTOPILOT_VERSION advertising MAVLink 2 and SET_ATTITUDE_TARGET."""
+    conn, port = mav_client()
+    stub_inprocess(port, "--speed", "4")
+    assert conn.wait_heartbeat(timeout=10) is not None
+    assert mav.command(conn, 512, 148).result == mavlink2.MAV_RESULT_ACCEPTED
+    av = mav.recv(conn, "AUTOPILOT_VERSION", 5)
+    assert av is not None
+    assert av.capabilities & mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    assert av.capabilities & mavlink2.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    assert mav.command(conn, 512, 242).result == mavlink2.MAV_RESULT_ACCEPTED
+    home = mav.recv(conn, "HOME_POSITION", 5)
+    assert home is not None and home.latitude != 0
+
+
+def test_set_message_interval_changes_rate(stub_inprocess, mav_client, mav):
+    """GIVEN LOCAL_POSITION_NED at 30 Hz WHEN SET_MESSAGE_INTERVAL 250 ms, then -1 THEN successive
+    messages are 250 ms apart in time_boot_ms, and then the stream stops (a later marker arrives, it does not)."""
+    conn, port = mav_client()
+    stub_inprocess(port, "--speed", "4")
+    assert conn.wait_heartbeat(timeout=10) is not None
+    assert mav.command(conn, 511, 32, 250000).result == mavlink2.MAV_RESULT_ACCEPTED
+    a = mav.recv(conn, "LOCAL_POSITION_NED", 5)
+    b = mav.recv(conn, "LOCAL_POSITION_NED", 5)
+    assert b.time_boot_ms - a.time_boot_ms == pytest.approx(250, abs=12)
+    assert mav.command(conn, 511, 32, -1).result == mavlink2.MAV_RESULT_ACCEPTED
+    seen = []
+    marker = mav.recv(
+        conn,
+        ["LOCAL_POSITION_NED", "HEARTBEAT"],
+        10,
+        lambda m: seen.append(m.get_type()) or (m.get_type() == "HEARTBEAT" and seen.count("HEARTBEAT") >= 2),
+    )
+    assert marker is not None
+    assert "LOCAL_POSITION_NED" not in seen[seen.index("HEARTBEAT") :]
+
+
+def test_telemetry_fields_frames_and_landed_state(stub_inprocess, mav_client, mav):
+    """GIVEN the vehicle at rest on the ground WHEN telemetry streams THEN EXTENDED_SYS_STATE says ON_GROUND,
+    ATTITUDE_QUATERNION is level (NED/FRD identity, yaw east = +90 deg NED), SYS_STATUS has no vision
+    bit, and time_boot_ms is simulated time."""
+    conn, port = mav_client()
+    stub = stub_inprocess(port, "--speed", "4")
+    assert conn.wait_heartbeat(timeout=10) is not None
+    ess = mav.recv(conn, "EXTENDED_SYS_STATE", 5)
+    assert ess.landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND
+    aq = mav.recv(conn, "ATTITUDE_QUATERNION", 5)
+    # FLU facing east in ENU is FRD facing east in NED: yaw +90 deg about down
+    np.testing.assert_allclose(np.abs([aq.q1, aq.q2, aq.q3, aq.q4]), [math.sqrt(0.5), 0, 0, math.sqrt(0.5)], atol=1e-3)
+    assert abs(aq.time_boot_ms / 1000.0 - stub.sim.t_s) < 1.0
+    ss = mav.recv(conn, "SYS_STATUS", 5)
+    assert not ss.onboard_control_sensors_present & mavlink2.MAV_SYS_STATUS_SENSOR_VISION_POSITION
+
+
+def test_vision_odometry_sets_and_clears_health(stub_inprocess, mav_client, mav):
+    """GIVEN ODOMETRY (VISION) from the app WHEN it streams THEN SYS_STATUS reports vision healthy;
+    WHEN it stops THEN a STATUSTEXT warns and the health bit clears."""
+    conn, port = mav_client()
+    stub_inprocess(port, "--speed", "4")
+    assert conn.wait_heartbeat(timeout=10) is not None
+    nan21 = [math.nan] * 21
+
+    def send_odom():
+        conn.mav.odometry_send(
+            0, 1, 12, 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, nan21, nan21, 0,
+            mavlink2.MAV_ESTIMATOR_TYPE_VISION,
+        )
+        return True
+
+    vision = mavlink2.MAV_SYS_STATUS_SENSOR_VISION_POSITION
+    ss = mav.recv(conn, "SYS_STATUS", 10, lambda m: send_odom() and m.onboard_control_sensors_health & vision)
+    assert ss is not None
+    assert mav.recv(conn, "STATUSTEXT", 10, lambda m: "lost" in m.text) is not None
+    ss = mav.recv(conn, "SYS_STATUS", 5)
+    assert ss.onboard_control_sensors_present & vision and not ss.onboard_control_sensors_health & vision
+
+
+# --- offboard flight and failsafe over UDP --------------------------------------------------------------
+
+
+def test_offboard_climb_then_loss_failsafe(stub_inprocess, mav_client, mav):
+    """GIVEN armed in OFFBOARD with thrust above hover WHEN setpoints stream THEN the vehicle climbs;
+    WHEN they stop THEN after COM_OF_LOSS_T the heartbeat shows AUTO.LOITER and the autopilot is in failsafe."""
+    conn, port = mav_client()
+    stub = stub_inprocess(port, "--speed", "4")
+    assert conn.wait_heartbeat(timeout=10) is not None
+    assert mav.command(conn, 400, 1).result == mavlink2.MAV_RESULT_ACCEPTED
+    stream_setpoints(conn, 2, thrust=0.6)
+    assert mav.command(conn, 176, 1, 6).result == mavlink2.MAV_RESULT_ACCEPTED
+    lp = mav.recv(conn, "LOCAL_POSITION_NED", 20, lambda m: stream_setpoints(conn, 1, 0.6) or m.z < -1.0)
+    assert lp is not None and lp.vz < 0  # NED: climbing
+    hb = mav.recv(conn, "HEARTBEAT", 10, lambda m: m.custom_mode == (4 << 16) | (3 << 24))
+    assert hb is not None
+    assert stub.vehicle.autopilot.failsafe
+    st = [s.text for s in stub.vehicle.statustexts]
+    assert any("no offboard signal" in s for s in st)
+
+
+def test_kill_stops_motors_in_flight(stub_inprocess, mav_client, mav):
+    """GIVEN a vehicle flying in OFFBOARD WHEN disarm without force THEN TEMPORARILY_REJECTED; WHEN
+    ARM_DISARM(0, 21196) THEN ACCEPTED and the heartbeat is disarmed while still in the air."""
+    conn, port = mav_client()
+    stub = stub_inprocess(port, "--speed", "4")
+    assert conn.wait_heartbeat(timeout=10) is not None
+    mav.command(conn, 400, 1)
+    stream_setpoints(conn, 2, thrust=0.6)
+    mav.command(conn, 176, 1, 6)
+    assert mav.recv(conn, "LOCAL_POSITION_NED", 20, lambda m: stream_setpoints(conn, 1, 0.6) or m.z < -0.5)
+    assert mav.command(conn, 400, 0).result == mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
+    assert mav.command(conn, 400, 0, 21196).result == mavlink2.MAV_RESULT_ACCEPTED
+    hb = mav.recv(conn, "HEARTBEAT", 5, lambda m: not m.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert hb is not None and stub.vehicle.autopilot.killed
+
+
+# --- signing --------------------------------------------------------------------------------------------
+
+
+def test_signing_rejects_unsigned_and_wrong_key(stub_inprocess, mav_client, mav, tmp_path):
+    """GIVEN a signing key WHEN a client sends unsigned, then wrongly signed commands THEN no ACK comes
+    back (a later correctly signed command is answered first); HEARTBEAT is accepted unsigned; the
+    stub's own messages are signed with the key."""
+    key_file = tmp_path / "key.hex"
+    key_file.write_text(KEY.hex())
+    conn, port = mav_client()
+    stub = stub_inprocess(port, "--speed", "4", "--signing-key-file", str(key_file))
+    link = stub.vehicle.links[0].link
+    hb = conn.wait_heartbeat(timeout=10)
+    assert hb is not None and hb.get_header().incompat_flags & mavlink2.MAVLINK_IFLAG_SIGNED
+
+    conn.mav.heartbeat_send(6, 8, 0, 0, 0)  # unsigned heartbeat: allowed
+    conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)  # unsigned arm: dropped
+    conn.setup_signing(WRONG_KEY, sign_outgoing=True)
+    conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)  # wrong key: dropped
+    conn.setup_signing(KEY, sign_outgoing=True)
+    conn.mav.command_long_send(1, 1, 512, 0, 148, 0, 0, 0, 0, 0, 0)  # the marker
+    acks = []
+    marker = mav.recv(conn, "COMMAND_ACK", 10, lambda m: acks.append(m.command) or m.command == 512)
+    assert marker is not None and marker._signed
+    assert 400 not in acks
+    assert not stub.vehicle.autopilot.armed
+    assert mav.wait_until(lambda: link.rejected_count >= 2, 5)
+    assert link.rejected_count == 2  # the unsigned heartbeat was not rejected
+    # and a signed arm works
+    ack = mav.command(conn, 400, 1)
+    assert ack is not None and ack.result == mavlink2.MAV_RESULT_ACCEPTED
+
+
+def test_signing_off_by_default_accepts_unsigned(stub_inprocess, mav_client, mav):
+    """GIVEN no key WHEN an unsigned command arrives THEN it is answered, and the stub's messages are unsigned."""
+    conn, port = mav_client()
+    stub_inprocess(port, "--speed", "4")
+    hb = conn.wait_heartbeat(timeout=10)
+    assert hb is not None and not hb.get_header().incompat_flags & mavlink2.MAVLINK_IFLAG_SIGNED
+    assert mav.command(conn, 400, 1).result == mavlink2.MAV_RESULT_ACCEPTED
+
+
+# --- lockstep -----------------------------------------------------------------------------------------
+
+
+def _lockstep_flight(stub_inprocess, mav_client, mav, seed: int):
+    """Fly in lockstep, answering every tick, arming at 1.0 s and starting offboard at 1.1 s of
+    simulated time, until 2.5 s; return (vehicle, [(time_boot_ms, q, z) per tick from 1.0 s])."""
+    conn, port = mav_client()
+    stub = stub_inprocess(port, "--lockstep", "--seed", str(seed), "--speed", "4")
+    sim = stub.sim
+    assert conn.wait_heartbeat(timeout=10) is not None
+    # one ATTITUDE_QUATERNION and LOCAL_POSITION_NED per tick (100 Hz); the former is echoed as the answer
+    assert mav.command(conn, 511, 31, 10000).result == mavlink2.MAV_RESULT_ACCEPTED
+    assert mav.command(conn, 511, 32, 10000).result == mavlink2.MAV_RESULT_ACCEPTED
+    armed = offboard = False
+    trace = []
+    z_by_ms = {}
+    while True:
+        m = mav.recv(conn, ["ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"], 10)
+        assert m is not None
+        if m.get_type() == "LOCAL_POSITION_NED":
+            z_by_ms[m.time_boot_ms] = m.z
+            continue
+        t_ms = m.time_boot_ms
+        if t_ms >= 1000 and not armed:
+            conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+            armed = True
+        if t_ms >= 1100 and not offboard:
+            conn.mav.command_long_send(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0)
+            offboard = True
+        conn.mav.set_attitude_target_send(t_ms, 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.6)
+        if t_ms >= 1000:
+            trace.append((t_ms, (m.q1, m.q2, m.q3, m.q4)))
+        if t_ms >= 2500:
+            break
+    vehicle = stub.vehicle
+    sim.stop()
+    stub.thread.join(5)
+    return vehicle, [(t, q, z_by_ms.get(t)) for t, q in trace]
+
+
+def test_lockstep_waits_for_answers_and_misses_no_deadline(stub_inprocess, mav_client, mav):
+    """GIVEN lockstep and a client answering every tick with the tick's time_boot_ms WHEN it arms,
+    starts offboard and climbs THEN no deadline is missed, no tick is skipped and the vehicle flies in OFFBOARD."""
+    vehicle, trace = _lockstep_flight(stub_inprocess, mav_client, mav, seed=1)
+    assert vehicle.missed_deadlines == 0
+    times = [t for t, _, _ in trace]
+    assert all(b - a == 10 for a, b in zip(times, times[1:]))
+    assert vehicle.autopilot.nav_state is NavState.OFFBOARD
+    assert trace[-2][2] is not None and trace[-2][2] < -0.1  # NED z: above the ground
+
+
+def test_lockstep_is_deterministic(stub_inprocess, mav_client, mav):
+    """GIVEN the same seed and the same messages at the same ticks WHEN lockstep runs twice THEN the
+    attitude and altitude of every tick are identical."""
+    _, trace1 = _lockstep_flight(stub_inprocess, mav_client, mav, seed=7)
+    _, trace2 = _lockstep_flight(stub_inprocess, mav_client, mav, seed=7)
+    assert len(trace1) == len(trace2) > 100
+    assert trace1 == trace2
+
+
+def test_lockstep_without_client_does_not_hang(stub_inprocess, mav_client, mav):
+    """GIVEN lockstep and no setpoint stream WHEN time passes THEN simulated time still advances (paced)."""
+    conn, port = mav_client()
+    stub = stub_inprocess(port, "--lockstep", "--speed", "8")
+    a = mav.recv(conn, "HEARTBEAT", 10)
+    b = mav.recv(conn, "HEARTBEAT", 10)
+    assert a is not None and b is not None
+    assert mav.wait_until(lambda: stub.sim.t_s > 1.0, 10)
+
+
+# --- process lifecycle ------------------------------------------------------------------------------------
+
+
+def test_sigterm_stops_cleanly(stub_process, mav_client):
+    """GIVEN the stub process WHEN SIGTERM THEN it exits with code 0."""
+    conn, port = mav_client()
+    s = stub_process(port, "--speed", "2")
+    assert conn.wait_heartbeat(timeout=10) is not None
+    assert s.stop() == 0
+
+
+def test_multiple_vehicles_get_offset_ports_and_ids(stub_process, mav):
+    """GIVEN --vehicles 2 WHEN started THEN instance 1 has every port + 1 and system id 2, and its
+    heartbeat arrives on the client port + 1."""
+    base = mav.free_udp_port()
+    clients = []
+    for i in range(2):
+        c = mavutil.mavlink_connection(f"udpin:127.0.0.1:{base + i}", source_system=255, dialect="common")
+        clients.append(c)
+    try:
+        s = stub_process(base, "--vehicles", "2")
+        v0, v1 = s.info["vehicles"]
+        assert v1["onboard_remote_port"] == v0["onboard_remote_port"] + 1
+        assert v1["system_id"] == v0["system_id"] + 1
+        hb = mav.recv(clients[1], "HEARTBEAT", 10)
+        assert hb is not None and hb.get_srcSystem() == 2
+    finally:
+        for c in clients:
+            c.close()
+
+
+# --- MAVSDK 4.x ---------------------------------------------------------------------------------------------
+
+
+def test_mavsdk_connects_arms_offboard_climbs_and_stop_holds(stub_inprocess, mav):
+    """GIVEN MAVSDK 4.x (mavsdk.asyncio) on udpin://0.0.0.0:<port> WHEN it connects, arms, sets an
+    attitude setpoint and starts offboard THEN the vehicle climbs; WHEN offboard stops THEN AUTO.LOITER."""
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync
+
+    port = mav.free_udp_port()
+    stub = stub_inprocess(port, "--speed", "2")
+    vehicle = stub.vehicle
+
+    async def fly():
+        cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        async with Mavsdk(cfg) as m:
+            await m.add_any_connection(f"udpin://0.0.0.0:{port}")
+            system = await m.first_autopilot(timeout_s=10.0)
+            assert system is not None
+            action, offboard = ActionAsync(system), OffboardAsync(system)
+            await action.arm()
+            await offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.65))
+            await offboard.start()
+            z0 = vehicle.quad.state.position_enu_m[2]
+            for _ in range(400):
+                if vehicle.quad.state.position_enu_m[2] > z0 + 0.5:
+                    break
+                await asyncio.sleep(0.025)  # yield to MAVSDK's setpoint thread while polling the condition
+            assert vehicle.quad.state.position_enu_m[2] > z0 + 0.5
+            assert vehicle.autopilot.nav_state is NavState.OFFBOARD
+            await offboard.stop()
+            assert vehicle.autopilot.nav_state is NavState.AUTO_LOITER
+
+    asyncio.run(asyncio.wait_for(fly(), 60))
