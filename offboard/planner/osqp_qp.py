@@ -145,10 +145,10 @@ def solve_osqp(problem: PlanningProblem) -> Trajectory:
     upper = np.concatenate(hi[1:]) - offset if len(hi) > 1 else np.zeros(0)
     solver.setup(
         P, q, A, lower, upper,
-        verbose=False, eps_abs=1e-6, eps_rel=1e-6, polish=False, max_iter=20000,
+        verbose=False, eps_abs=1e-6, eps_rel=1e-6, polishing=False, max_iter=20000,
     )
     solver.warm_start(x=w0)
-    res = solver.solve()
+    res = solver.solve(raise_error=False)
     status = res.info.status_val
     if status in (osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE, osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE):
         raise PlanError(
