@@ -1,0 +1,1198 @@
+"""Quadrotor physics for the SITL stub: rigid body, rotors, aerodynamics, battery, contact, grasp.
+
+The model, with the paper's equation numbers (``paper/`` of the project):
+
+* Rotor i makes thrust ``F_i = k_f w_i^2`` along b3 (eq. 1) and the reaction moment
+  ``M_i = +-k_m w_i^2`` about b3 (eq. 2); together they give ``u = mixer @ w^2``
+  (eq. 3, :attr:`offboard.config.VehicleParams.mixer`).
+* Translation ``m r'' = R F_body - m g a3`` (eq. 4) and rotation
+  ``J W' = M - W x J W`` (eq. 5), with W the body angular velocity in FLU and R
+  the attitude as a unit quaternion ``[w, x, y, z]`` (body FLU -> world ENU),
+  ``q' = q (x) (0, W) / 2``. Integrated with classical RK4 at ``max_step_s``
+  (1 kHz by default); the quaternion is renormalized after every step.
+* Rotor speeds follow a first-order lag ``w' = (w_cmd - w) / tau``
+  (``motor_time_constant_s``), integrated exactly (exponential) over a step, and are
+  limited to ``[w_min, w_max(battery)]``; a command of 0 (or less) stops the rotor
+  (disarmed), any positive command is clipped into the limits.
+* §V aerodynamics. Rotor drag: each rotor feels ``H_i = -w_i K v_hub,i`` with
+  ``K = diag(k_d, k_d, k_z)`` and ``v_hub,i`` the body-frame air velocity of its hub
+  (``v_body + W x r_i``), the linear-in-velocity blade-flapping/induced-drag model
+  of Faessler, Franchi, Scaramuzza (RA-L 2018) in the per-rotor form of RotorPy
+  (Folk et al. 2023), whose AscTec Hummingbird coefficients are the defaults. Body
+  (parasitic) drag: ``-c_D |v_body| v_body`` per body axis (quadratic; RotorPy).
+* Ground effect (§VIII-C, refs [22, 23]): Cheeseman and Bennett (1955),
+  ``T_IGE / T_OGE = 1 / (1 - (R_rotor / (4 z))^2)``, per rotor, with z the height of
+  its hub over the surface below it (floor or a perch platform), clipped at
+  ``z >= ground_effect_min_height_ratio * R_rotor`` (the formula diverges at z = R/4
+  and is not trusted below about z = R/2). Evaluated once per step from the state at
+  its start.
+* Battery: open-circuit voltage from the state of charge (a typical LiPo curve),
+  terminal voltage ``V = V_oc - I R_int`` with ``I = P / V`` and ``P`` the electrical
+  power (shaft power ``k_m w^3`` per rotor over a propulsion efficiency, plus
+  avionics). The top rotor speed scales with ``V / V_ref``, so a sagging pack lowers
+  the available thrust.
+* Contact: the floor (z = floor height, ENU) and horizontal perch platforms of the
+  :class:`~sitl_stub.world.World`. A step whose contact point crosses a surface is cut
+  at the crossing (no tunnelling at any speed or step size): position clamped to the
+  surface, normal velocity zeroed, touchdown time, position and velocity recorded.
+  If the rotors cannot lift the vehicle there it is *landed*: static friction is taken
+  as large enough to stop all sliding, the legs level it (yaw kept) and it stays put
+  until the net vertical force turns positive.
+* Grasp (§VII): the gripper point (``gripper_offset_flu_m`` in the body) closes on the
+  target sphere when it passes within the capture radius with an approach velocity
+  inside the target's window. The payload then either becomes rigid (mass added,
+  centre of mass shifted, inertia by the parallel-axis theorem, linear momentum
+  conserved in the inelastic pick-up) or, with ``pendulum`` on, hangs from the gripper
+  point on a rigid massless link with viscous swing damping (picked up at rest, so it
+  lags and swings); the link tension and the
+  damping force act back on the body at the gripper point (the swinging of §VIII-D).
+
+Everything here is pure and deterministic: no clock, no I/O; randomness (optional
+force/torque disturbances) comes from a generator seeded by ``PhysicsOptions.seed``.
+
+The hot loop uses plain Python floats: for 3-vectors and quaternions that is several
+times faster than numpy in CPython (see :mod:`sitl_stub.bench_physics`).
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass, field, replace
+from typing import Callable
+
+import numpy as np
+
+from offboard.config import VehicleParams
+from offboard.types import VehicleState
+from sitl_stub.world import World
+
+__all__ = [
+    "PhysicsOptions",
+    "BatteryState",
+    "Touchdown",
+    "GraspEvent",
+    "Allocator",
+    "Quadrotor",
+    "RotorCommand",
+]
+
+#: A rotor speed command: four speeds (rad/s, mixer order) held over the step, or a
+#: function of simulated time ``t_s`` returning them (sampled at the RK4 stage times).
+RotorCommand = np.ndarray | Callable[[float], np.ndarray]
+
+# Typical LiPo open-circuit voltage per cell (V) against remaining charge (0..1).
+_LIPO_SOC = (0.0, 0.05, 0.10, 0.20, 0.40, 0.60, 0.80, 0.90, 1.00)
+_LIPO_V = (3.27, 3.61, 3.69, 3.73, 3.79, 3.85, 3.97, 4.06, 4.20)
+
+
+def _tuple3(v, name: str) -> tuple[float, float, float]:
+    a = np.asarray(v, dtype=float).reshape(-1)
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"PhysicsOptions.{name}: expected 3 finite numbers, got {v!r}")
+    return (float(a[0]), float(a[1]), float(a[2]))
+
+
+@dataclass(frozen=True)
+class PhysicsOptions:
+    """Switches and coefficients of the physics; defaults model a Hummingbird-class vehicle.
+
+    Attributes:
+        max_step_s: integration step, s; :meth:`Quadrotor.step` splits longer steps (1 kHz).
+        motor_lag: first-order rotor speed lag (``VehicleParams.motor_time_constant_s``) on/off.
+        rotor_drag: rotor drag on/off.
+        rotor_drag_xy_kg_rad: k_d, in-plane rotor drag per rotor, N/(m/s)/(rad/s).
+        rotor_drag_z_kg_rad: k_z, axial (induced inflow) drag per rotor, N/(m/s)/(rad/s).
+        body_drag: parasitic body drag on/off.
+        body_drag_n_s2_m2: c_D per body axis (FLU x, y, z), N/(m/s)^2.
+        ground_effect: Cheeseman-Bennett thrust increase near surfaces on/off.
+        rotor_radius_m: rotor (propeller) radius, m.
+        ground_effect_min_height_ratio: the hub height used in the formula is at least
+            this many rotor radii (caps the ratio; 0.5 gives at most 4/3).
+        battery: battery sag on/off (off: constant nominal voltage, full top speed).
+        battery_cells: LiPo cells in series.
+        battery_capacity_mah: capacity, mAh.
+        battery_internal_resistance_ohm: pack internal resistance, ohm.
+        battery_initial_remaining: state of charge at start, 0..1.
+        battery_reference_voltage_v: terminal voltage at which the rotors reach
+            ``rotor_speed_max_rad_s``, V; above it the top speed is not raised.
+        propulsion_efficiency: shaft power / electrical power of motor + ESC, 0..1.
+        avionics_power_w: constant electrical load besides the motors, W.
+        pendulum: swinging payload after a grasp (on) or rigidly attached (off).
+        pendulum_damping_n_s_m: viscous damping of the payload's swing, N/(m/s).
+        gripper_offset_flu_m: gripper point in the body frame (FLU), m.
+        contact_offset_m: height of the body origin above its landing-gear contact
+            point when level, m (0: the origin itself touches the floor).
+        disturbance_force_std_n: std of a white random force on the body per step, N (world).
+        disturbance_torque_std_n_m: std of a white random torque per step, N m (body).
+        seed: seed of the disturbance generator.
+        yaw_headroom: fraction of the rotor range yaw may borrow above the top before
+            thrust is reduced in :class:`Allocator` (PX4's sequential desaturation: 0.15).
+    """
+
+    max_step_s: float = 1e-3
+    motor_lag: bool = True
+    rotor_drag: bool = True
+    rotor_drag_xy_kg_rad: float = 1.19e-4
+    rotor_drag_z_kg_rad: float = 2.32e-4
+    body_drag: bool = True
+    body_drag_n_s2_m2: tuple[float, float, float] = (0.5e-2, 0.5e-2, 1.0e-2)
+    ground_effect: bool = True
+    rotor_radius_m: float = 0.1
+    ground_effect_min_height_ratio: float = 0.5
+    battery: bool = True
+    battery_cells: int = 3
+    battery_capacity_mah: float = 2100.0
+    battery_internal_resistance_ohm: float = 0.05
+    battery_initial_remaining: float = 1.0
+    battery_reference_voltage_v: float = 11.1
+    propulsion_efficiency: float = 0.7
+    avionics_power_w: float = 5.0
+    pendulum: bool = True
+    pendulum_damping_n_s_m: float = 0.1
+    gripper_offset_flu_m: tuple[float, float, float] = (0.0, 0.0, -0.1)
+    contact_offset_m: float = 0.0
+    disturbance_force_std_n: float = 0.0
+    disturbance_torque_std_n_m: float = 0.0
+    seed: int = 0
+    yaw_headroom: float = 0.15
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "body_drag_n_s2_m2", _tuple3(self.body_drag_n_s2_m2, "body_drag_n_s2_m2"))
+        object.__setattr__(self, "gripper_offset_flu_m", _tuple3(self.gripper_offset_flu_m, "gripper_offset_flu_m"))
+        checks = [
+            ("max_step_s", self.max_step_s > 0.0),
+            ("rotor_drag_xy_kg_rad", self.rotor_drag_xy_kg_rad >= 0.0),
+            ("rotor_drag_z_kg_rad", self.rotor_drag_z_kg_rad >= 0.0),
+            ("body_drag_n_s2_m2", min(self.body_drag_n_s2_m2) >= 0.0),
+            ("rotor_radius_m", self.rotor_radius_m > 0.0),
+            ("ground_effect_min_height_ratio", self.ground_effect_min_height_ratio > 0.25),
+            ("battery_cells", self.battery_cells >= 1),
+            ("battery_capacity_mah", self.battery_capacity_mah > 0.0),
+            ("battery_internal_resistance_ohm", self.battery_internal_resistance_ohm >= 0.0),
+            ("battery_initial_remaining", 0.0 <= self.battery_initial_remaining <= 1.0),
+            ("battery_reference_voltage_v", self.battery_reference_voltage_v > 0.0),
+            ("propulsion_efficiency", 0.0 < self.propulsion_efficiency <= 1.0),
+            ("avionics_power_w", self.avionics_power_w >= 0.0),
+            ("pendulum_damping_n_s_m", self.pendulum_damping_n_s_m >= 0.0),
+            ("contact_offset_m", self.contact_offset_m >= 0.0),
+            ("disturbance_force_std_n", self.disturbance_force_std_n >= 0.0),
+            ("disturbance_torque_std_n_m", self.disturbance_torque_std_n_m >= 0.0),
+            ("yaw_headroom", self.yaw_headroom >= 0.0),
+        ]
+        for name, ok in checks:
+            if not ok:
+                raise ValueError(f"PhysicsOptions.{name} = {getattr(self, name)!r} is out of range")
+
+    @classmethod
+    def ideal(cls, **overrides) -> "PhysicsOptions":
+        """The bare eq. (1)-(5) model: no motor lag, drag, ground effect, battery sag,
+        pendulum or disturbances (rotor speed limits still apply)."""
+        base = cls(
+            motor_lag=False,
+            rotor_drag=False,
+            body_drag=False,
+            ground_effect=False,
+            battery=False,
+            pendulum=False,
+            disturbance_force_std_n=0.0,
+            disturbance_torque_std_n_m=0.0,
+        )
+        return replace(base, **overrides)
+
+
+@dataclass(frozen=True)
+class BatteryState:
+    """Battery as the autopilot would report it.
+
+    Attributes:
+        voltage_v: terminal voltage under the present load, V.
+        current_a: current drawn, A.
+        remaining: state of charge, 0..1.
+    """
+
+    voltage_v: float
+    current_a: float
+    remaining: float
+
+
+@dataclass(frozen=True)
+class Touchdown:
+    """The moment the vehicle's contact point met a surface.
+
+    Attributes:
+        t_s: simulated time of contact, s.
+        position_enu_m: body origin at contact, ENU, m.
+        velocity_enu_m_s: velocity just before contact, ENU, m/s.
+        surface: ``"floor"`` or the perch surface's name.
+    """
+
+    t_s: float
+    position_enu_m: np.ndarray
+    velocity_enu_m_s: np.ndarray
+    surface: str
+
+
+@dataclass(frozen=True)
+class GraspEvent:
+    """One pass of the gripper point into the target's capture radius.
+
+    Attributes:
+        t_s: simulated time, s.
+        captured: whether the gripper closed on the target.
+        speed_m_s: approach speed of the gripper point, m/s.
+        angle_rad: angle between the approach velocity and the preferred direction, rad.
+        reason: ``""`` if captured, else why not (``"too slow"``, ``"too fast"``,
+            ``"wrong direction"``).
+    """
+
+    t_s: float
+    captured: bool
+    speed_m_s: float
+    angle_rad: float
+    reason: str
+
+
+# --------------------------------------------------------------------------------------
+# Control allocation
+
+
+class Allocator:
+    """Wrench -> rotor speeds: inverse of eq. (3) with PX4-style sequential desaturation.
+
+    Works in the force-linear actuator space ``a_i = w_i^2`` with limits
+    ``[w_min^2, w_max^2]``. Priorities (as PX4's
+    ``ControlAllocationSequentialDesaturation``, roll/pitch "airmode"):
+
+    1. mix thrust, roll and pitch; shift the collective thrust (up or down) to bring
+       saturated rotors back into range;
+    2. if that is not enough, scale back roll, then pitch;
+    3. add yaw, reduce yaw to fit (allowing ``yaw_headroom`` of the range above the
+       top), then lower thrust only to remove what remains above the top;
+    4. clip to the limits.
+
+    So roll/pitch authority is kept first, then thrust, then yaw.
+    """
+
+    def __init__(self, vehicle: VehicleParams, yaw_headroom: float = 0.15) -> None:
+        inv = np.linalg.inv(vehicle.mixer)
+        self._cols = tuple(tuple(float(x) for x in inv[:, j]) for j in range(4))
+        self._w_min = float(vehicle.rotor_speed_min_rad_s)
+        self._w_max = float(vehicle.rotor_speed_max_rad_s)
+        self._headroom = float(yaw_headroom)
+
+    @staticmethod
+    def _gain(vec, sp, lo, hi) -> float:
+        k_min = 0.0
+        k_max = 0.0
+        for v, a in zip(vec, sp):
+            if abs(v) < 1e-30:
+                continue
+            if a < lo:
+                k = (lo - a) / v
+                k_min = min(k_min, k)
+                k_max = max(k_max, k)
+            if a > hi:
+                k = (hi - a) / v
+                k_min = min(k_min, k)
+                k_max = max(k_max, k)
+        return k_min + k_max
+
+    @classmethod
+    def _desaturate(cls, sp, vec, lo, hi, reduce_only=False) -> list[float]:
+        # PX4: apply the gain, then half of a second gain that balances the residual
+        # when the spread of the outputs exceeds the range.
+        k = cls._gain(vec, sp, lo, hi)
+        if reduce_only and k > 0.0:
+            k = 0.0
+        sp = [a + k * v for a, v in zip(sp, vec)]
+        k = cls._gain(vec, sp, lo, hi)
+        if reduce_only and k > 0.0:
+            k = 0.0
+        return [a + 0.5 * k * v for a, v in zip(sp, vec)]
+
+    def allocate(
+        self,
+        thrust_n: float,
+        moments_flu_n_m,
+        rotor_speed_max_rad_s: float | None = None,
+    ) -> np.ndarray:
+        """Rotor speed commands (rad/s, (4,), mixer order) for thrust u1 (N) and moments
+        [u2, u3, u4] (N m, FLU), within ``[w_min, w_max]`` (``rotor_speed_max_rad_s``
+        overrides w_max, e.g. with a sagging battery)."""
+        c_t, c_r, c_p, c_y = self._cols
+        u2, u3, u4 = (float(m) for m in moments_flu_n_m)
+        u1 = float(thrust_n)
+        w_max = self._w_max if rotor_speed_max_rad_s is None else float(rotor_speed_max_rad_s)
+        lo, hi = self._w_min**2, w_max**2
+        sp = [u1 * t + u2 * r + u3 * p for t, r, p in zip(c_t, c_r, c_p)]
+        sp = self._desaturate(sp, c_t, lo, hi)
+        sp = self._desaturate(sp, c_r, lo, hi)
+        sp = self._desaturate(sp, c_p, lo, hi)
+        sp = [a + u4 * y for a, y in zip(sp, c_y)]
+        sp = self._desaturate(sp, c_y, lo, hi + (hi - lo) * self._headroom)
+        sp = self._desaturate(sp, c_t, lo, hi, reduce_only=True)
+        return np.sqrt(np.clip(np.array(sp), lo, hi))
+
+
+# --------------------------------------------------------------------------------------
+# The equations of motion in plain floats (the hot loop).
+
+
+def _rotor_terms(w, kfs, Pr):
+    """Thrust and moments of the rotors at speeds ``w`` (rad/s): eq. (1)-(3).
+
+    ``kfs``: per-rotor thrust coefficients (k_f times the ground-effect ratio).
+    Returns ``(u1, tx, ty, tz)``: thrust along b3 (N) and the moments about the CoM
+    (N m, FLU). Depends on the rotor speeds only, so RK4 evaluates it once per
+    distinct stage time.
+    """
+    w1, w2, w3, w4 = w
+    k1, k2, k3, k4 = kfs
+    ax1, ax2, ax3, ax4, ay1, ay2, ay3, ay4, km1, km2, km3, km4 = Pr
+    s1 = w1 * w1
+    s2 = w2 * w2
+    s3 = w3 * w3
+    s4 = w4 * w4
+    f1 = k1 * s1
+    f2 = k2 * s2
+    f3 = k3 * s3
+    f4 = k4 * s4
+    return (
+        f1 + f2 + f3 + f4,
+        ay1 * f1 + ay2 * f2 + ay3 * f3 + ay4 * f4,
+        -(ax1 * f1 + ax2 * f2 + ax3 * f3 + ax4 * f4),
+        km1 * s1 + km2 * s2 + km3 * s3 + km4 * s4,
+    )
+
+
+def _drag(s, w, Pd):
+    """§V drag at state ``s`` and rotor speeds ``w``: (force ENU (3), torque FLU about the CoM (3)).
+
+    Rotor drag ``H_i = -w_i K (v_b + W x a_i)``, ``K = diag(k_d, k_d, k_z)``, with
+    ``a_i`` the hub relative to the CoM, summed over the rotors in closed form; body
+    drag ``-c_D |v_b| v_b`` per body axis. Zero wind.
+    """
+    (
+        ax1, ax2, ax3, ax4, ay1, ay2, ay3, ay4, az,
+        axx1, axx2, axx3, axx4, ayy1, ayy2, ayy3, ayy4, axy1, axy2, axy3, axy4,
+        kd, kz, cdx, cdy, cdz, rotor_drag, body_drag,
+    ) = Pd
+    vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = s[3:13]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rotmat(qw, qx, qy, qz)
+    vbx = r00 * vx + r10 * vy + r20 * vz
+    vby = r01 * vx + r11 * vy + r21 * vz
+    vbz = r02 * vx + r12 * vy + r22 * vz
+    bfx = bfy = bfz = tx = ty = tz = 0.0
+    if rotor_drag:
+        w1, w2, w3, w4 = w
+        sw = w1 + w2 + w3 + w4
+        sx = w1 * ax1 + w2 * ax2 + w3 * ax3 + w4 * ax4
+        sy = w1 * ay1 + w2 * ay2 + w3 * ay3 + w4 * ay4
+        sxx = w1 * axx1 + w2 * axx2 + w3 * axx3 + w4 * axx4
+        syy = w1 * ayy1 + w2 * ayy2 + w3 * ayy3 + w4 * ayy4
+        sxy = w1 * axy1 + w2 * axy2 + w3 * axy3 + w4 * axy4
+        hx = vbx + wy * az
+        hy = vby - wx * az
+        bfx = -kd * (sw * hx - wz * sy)
+        bfy = -kd * (sw * hy + wz * sx)
+        bfz = -kz * (sw * vbz + wx * sy - wy * sx)
+        tx = -kz * (vbz * sy + wx * syy - wy * sxy) - az * bfy
+        ty = az * bfx + kz * (vbz * sx + wx * sxy - wy * sxx)
+        tz = -kd * (hy * sx + wz * sxx - hx * sy + wz * syy)
+    if body_drag:
+        sp = math.sqrt(vbx * vbx + vby * vby + vbz * vbz)
+        bfx -= cdx * sp * vbx
+        bfy -= cdy * sp * vby
+        bfz -= cdz * sp * vbz
+    return (
+        r00 * bfx + r01 * bfy + r02 * bfz,
+        r10 * bfx + r11 * bfy + r12 * bfz,
+        r20 * bfx + r21 * bfy + r22 * bfz,
+        tx, ty, tz,
+    )
+
+
+def _deriv(s, k, c, u, ext, P, pend):
+    """Time derivative at the state ``s + c k`` (13 floats, or 19 with a pendulum payload).
+
+    ``s = [r (3, CoM, ENU), r' (3), q (4, [w,x,y,z] FLU->ENU), W (3, FLU)]`` followed by
+    the payload's position and velocity (ENU) when ``pend`` is given; ``k`` and ``c``
+    are the RK4 increment direction and step (``c = 0``: ``s`` itself). ``u``: rotor
+    thrust and moments from :func:`_rotor_terms`; ``ext``: force (world) and torque
+    (body) held over the step (drag, disturbances); ``P``: mass, gravity, inertia and
+    its inverse; ``pend``: payload constants or None.
+    """
+    if pend is not None:
+        s = [a + c * b for a, b in zip(s, k)]
+        px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = s[:13]
+    elif c:
+        px = s[0] + c * k[0]
+        py = s[1] + c * k[1]
+        pz = s[2] + c * k[2]
+        vx = s[3] + c * k[3]
+        vy = s[4] + c * k[4]
+        vz = s[5] + c * k[5]
+        qw = s[6] + c * k[6]
+        qx = s[7] + c * k[7]
+        qy = s[8] + c * k[8]
+        qz = s[9] + c * k[9]
+        wx = s[10] + c * k[10]
+        wy = s[11] + c * k[11]
+        wz = s[12] + c * k[12]
+    else:
+        px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = s
+    bfz, tx, ty, tz = u
+    (
+        inv_m, g,
+        j00, j01, j02, j10, j11, j12, j20, j21, j22,
+        i00, i01, i02, i10, i11, i12, i20, i21, i22,
+    ) = P
+    # b3 = R(q) e3, body -> world (q is unit at the step start; not renormalized inside)
+    r02 = 2.0 * (qx * qz + qw * qy)
+    r12 = 2.0 * (qy * qz - qw * qx)
+    r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+    efx, efy, efz, etx, ety, etz = ext
+    fx = r02 * bfz + efx
+    fy = r12 * bfz + efy
+    fz = r22 * bfz + efz
+    tx += etx
+    ty += ety
+    tz += etz
+    if pend is not None:
+        # Payload on a rigid link from the gripper point d (body, relative to the CoM).
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rotmat(qw, qx, qy, qz)
+        ppx, ppy, ppz, pvx, pvy, pvz = s[13:19]
+        inv_mp, dx, dy, dz, c_sw = pend
+        oxdx = wy * dz - wz * dy
+        oxdy = wz * dx - wx * dz
+        oxdz = wx * dy - wy * dx
+        gx = px + r00 * dx + r01 * dy + r02 * dz
+        gy = py + r10 * dx + r11 * dy + r12 * dz
+        gz = pz + r20 * dx + r21 * dy + r22 * dz
+        ux = pvx - (vx + r00 * oxdx + r01 * oxdy + r02 * oxdz)
+        uy = pvy - (vy + r10 * oxdx + r11 * oxdy + r12 * oxdz)
+        uz = pvz - (vz + r20 * oxdx + r21 * oxdy + r22 * oxdz)
+        rx = ppx - gx
+        ry = ppy - gy
+        rz = ppz - gz
+        rn2 = rx * rx + ry * ry + rz * rz
+        rn = math.sqrt(rn2)
+        ur = (ux * rx + uy * ry + uz * rz) / rn2
+        # swing damping on the payload (tangential relative velocity), reaction on the body
+        dfx = -c_sw * (ux - ur * rx)
+        dfy = -c_sw * (uy - ur * ry)
+        dfz = -c_sw * (uz - ur * rz)
+        fx -= dfx
+        fy -= dfy
+        fz -= dfz
+        # torque of -F_d at d: d x (R^T (-F_d))
+        nbx = -(r00 * dfx + r10 * dfy + r20 * dfz)
+        nby = -(r01 * dfx + r11 * dfy + r21 * dfz)
+        nbz = -(r02 * dfx + r12 * dfy + r22 * dfz)
+        tx += dy * nbz - dz * nby
+        ty += dz * nbx - dx * nbz
+        tz += dx * nby - dy * nbx
+    ax = fx * inv_m
+    ay = fy * inv_m
+    az_ = fz * inv_m - g
+    # eq. (5): J W' = M - W x J W
+    jwx = j00 * wx + j01 * wy + j02 * wz
+    jwy = j10 * wx + j11 * wy + j12 * wz
+    jwz = j20 * wx + j21 * wy + j22 * wz
+    mx = tx - (wy * jwz - wz * jwy)
+    my = ty - (wz * jwx - wx * jwz)
+    mz = tz - (wx * jwy - wy * jwx)
+    dwx = i00 * mx + i01 * my + i02 * mz
+    dwy = i10 * mx + i11 * my + i12 * mz
+    dwz = i20 * mx + i21 * my + i22 * mz
+    if pend is not None:
+        ex = rx / rn
+        ey = ry / rn
+        ez = rz / rn
+        # accelerations without tension: gripper point and payload
+        adx = dwy * dz - dwz * dy + (wy * oxdz - wz * oxdy)
+        ady = dwz * dx - dwx * dz + (wz * oxdx - wx * oxdz)
+        adz = dwx * dy - dwy * dx + (wx * oxdy - wy * oxdx)
+        ag0x = ax + r00 * adx + r01 * ady + r02 * adz
+        ag0y = ay + r10 * adx + r11 * ady + r12 * adz
+        ag0z = az_ + r20 * adx + r21 * ady + r22 * adz
+        ap0x = dfx * inv_mp
+        ap0y = dfy * inv_mp
+        ap0z = dfz * inv_mp - g
+        # per unit tension T (pulling the body towards the payload along e)
+        ebx = r00 * ex + r10 * ey + r20 * ez
+        eby = r01 * ex + r11 * ey + r21 * ez
+        ebz = r02 * ex + r12 * ey + r22 * ez
+        cx_ = dy * ebz - dz * eby
+        cy_ = dz * ebx - dx * ebz
+        cz_ = dx * eby - dy * ebx
+        a1x = i00 * cx_ + i01 * cy_ + i02 * cz_
+        a1y = i10 * cx_ + i11 * cy_ + i12 * cz_
+        a1z = i20 * cx_ + i21 * cy_ + i22 * cz_
+        bx = a1y * dz - a1z * dy
+        by = a1z * dx - a1x * dz
+        bz = a1x * dy - a1y * dx
+        ag1x = ex * inv_m + r00 * bx + r01 * by + r02 * bz
+        ag1y = ey * inv_m + r10 * bx + r11 * by + r12 * bz
+        ag1z = ez * inv_m + r20 * bx + r21 * by + r22 * bz
+        num = rx * (ap0x - ag0x) + ry * (ap0y - ag0y) + rz * (ap0z - ag0z) + ux * ux + uy * uy + uz * uz
+        den = rx * (ex * inv_mp + ag1x) + ry * (ey * inv_mp + ag1y) + rz * (ez * inv_mp + ag1z)
+        ten = num / den
+        ax += ten * ex * inv_m
+        ay += ten * ey * inv_m
+        az_ += ten * ez * inv_m
+        dwx += ten * a1x
+        dwy += ten * a1y
+        dwz += ten * a1z
+        return (
+            vx, vy, vz, ax, ay, az_,
+            -0.5 * (qx * wx + qy * wy + qz * wz),
+            0.5 * (qw * wx + qy * wz - qz * wy),
+            0.5 * (qw * wy - qx * wz + qz * wx),
+            0.5 * (qw * wz + qx * wy - qy * wx),
+            dwx, dwy, dwz,
+            pvx, pvy, pvz,
+            ap0x - ten * ex * inv_mp, ap0y - ten * ey * inv_mp, ap0z - ten * ez * inv_mp,
+        )
+    return (
+        vx, vy, vz, ax, ay, az_,
+        -0.5 * (qx * wx + qy * wy + qz * wz),
+        0.5 * (qw * wx + qy * wz - qz * wy),
+        0.5 * (qw * wy - qx * wz + qz * wx),
+        0.5 * (qw * wz + qx * wy - qy * wx),
+        dwx, dwy, dwz,
+    )
+
+
+def _rk4(s, h, ua, ub, uc, ext, P, pend):
+    """One classical Runge-Kutta step; rotor terms ``ua, ub, uc`` at t, t + h/2, t + h."""
+    h2 = 0.5 * h
+    k1 = _deriv(s, s, 0.0, ua, ext, P, pend)
+    k2 = _deriv(s, k1, h2, ub, ext, P, pend)
+    k3 = _deriv(s, k2, h2, ub, ext, P, pend)
+    k4 = _deriv(s, k3, h, uc, ext, P, pend)
+    h6 = h / 6.0
+    return [a + h6 * (b + 2.0 * (c + d) + e) for a, b, c, d, e in zip(s, k1, k2, k3, k4)]
+
+
+def _rotmat(qw, qx, qy, qz):
+    """R(q) as 9 floats, row-major."""
+    xx, yy, zz = qx * qx, qy * qy, qz * qz
+    xy, xz, yz = qx * qy, qx * qz, qy * qz
+    wx, wy, wz = qw * qx, qw * qy, qw * qz
+    return (
+        1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy),
+        2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx),
+        2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy),
+    )
+
+
+def _hermite(p0, v0, p1, v1, h, f):
+    """Cubic Hermite interpolation over a step of ``h`` s at fraction ``f``: (position, velocity)."""
+    f2 = f * f
+    f3 = f2 * f
+    p = (2 * f3 - 3 * f2 + 1) * p0 + (f3 - 2 * f2 + f) * h * v0 + (3 * f2 - 2 * f3) * p1 + (f3 - f2) * h * v1
+    v = ((6 * f2 - 6 * f) * (p0 - p1)) / h + (3 * f2 - 4 * f + 1) * v0 + (3 * f2 - 2 * f) * v1
+    return p, v
+
+
+_NO_EXT = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+# Cheeseman-Bennett at 25 rotor radii: 1 / (1 - 1/100^2) - 1 = 1e-4, neglected beyond.
+_GE_CUTOFF_RADII = 25.0
+
+
+# --------------------------------------------------------------------------------------
+
+
+class Quadrotor:
+    """The simulated vehicle: eq. (1)-(5) plus §V aerodynamics, battery, contact and grasp.
+
+    Args:
+        vehicle: mass, inertia, rotor geometry, k_f, k_m, limits, motor time constant.
+        world: floor, perch surfaces and grasp target.
+        options: model switches and coefficients.
+        initial_state: where to start; ``None``: at rest on the floor at the origin,
+            level, heading east (landed).
+    """
+
+    def __init__(
+        self,
+        vehicle: VehicleParams,
+        world: World,
+        options: PhysicsOptions | None = None,
+        initial_state: VehicleState | None = None,
+    ) -> None:
+        if len(vehicle.rotors) != 4:
+            raise ValueError("Quadrotor: the model has exactly 4 rotors")
+        self.vehicle = vehicle
+        self.world = world
+        self.options = options if options is not None else PhysicsOptions()
+        self.allocator = Allocator(vehicle, self.options.yaw_headroom)
+        self._rng = np.random.default_rng(self.options.seed)
+        if initial_state is None:
+            initial_state = self.rest_state(0.0, 0.0)
+        self.reset(initial_state)
+
+    # ---------------------------------------------------------------- public API
+
+    def rest_state(self, x_m: float, y_m: float, yaw_rad: float = 0.0, t_s: float = 0.0) -> VehicleState:
+        """A level state at rest on the surface under ``(x, y)`` (ENU, m)."""
+        z = self.world.support_height(x_m, y_m, math.inf) + self.options.contact_offset_m
+        return VehicleState(
+            t_s,
+            np.array([x_m, y_m, z]),
+            np.zeros(3),
+            np.array([math.cos(0.5 * yaw_rad), 0.0, 0.0, math.sin(0.5 * yaw_rad)]),
+            np.zeros(3),
+        )
+
+    def reset(self, state: VehicleState) -> None:
+        """Start over from ``state`` (body origin, ENU/FLU): payload detached, target back,
+        battery at its initial charge, contact records cleared. Rotor speeds start at
+        the hover speed if airborne, 0 (stopped) if resting on a surface."""
+        o = self.options
+        q = np.asarray(state.attitude_q_enu_flu, dtype=float)
+        n = float(np.linalg.norm(q))
+        if not n > 1e-9:
+            raise ValueError("reset: attitude quaternion has zero norm")
+        q = q / n
+        p = [float(x) for x in state.position_enu_m]
+        v = [float(x) for x in state.velocity_enu_m_s]
+        self._t = float(state.t_s)
+        self._s = p + v + [float(x) for x in q] + [float(x) for x in state.omega_flu_rad_s]
+        self._pend_state: list[float] | None = None
+        self._mass_rigid = self.vehicle.mass_kg
+        self._com_flu = (0.0, 0.0, 0.0)
+        self._inertia = np.array(self.vehicle.inertia_kg_m2, dtype=float)
+        self._payload = False
+        self._payload_mass = 0.0
+        self._grasp_events: list[GraspEvent] = []
+        self._inside_capture = False
+        self._touchdowns: list[Touchdown] = []
+        self._soc = o.battery_initial_remaining
+        self._w_max_eff = self.vehicle.rotor_speed_max_rad_s
+        self._lag_cache = (None, 0.0, 0.0)
+        self._ocv_segment = (1.0, 0.0, 0.0, 0.0)  # empty: recomputed on first use
+        self._noise: np.ndarray | None = None
+        self._noise_i = 0
+        self._rebuild()
+        support = self.world.support(p[0], p[1], p[2] - o.contact_offset_m)
+        on_surface = p[2] - o.contact_offset_m <= support.height_m + 1e-9
+        self._in_contact = on_surface
+        self._landed = on_surface and v[2] <= 1e-12
+        if on_surface:
+            self._s[2] = support.height_m + o.contact_offset_m
+            if self._landed:
+                self._settle()
+        w0 = 0.0 if self._landed else math.sqrt(self.mass_kg * self.vehicle.gravity_m_s2 / (4.0 * self.vehicle.k_f))
+        w0 = min(w0, self.vehicle.rotor_speed_max_rad_s)
+        self._w = [w0, w0, w0, w0]
+        self._update_battery(self._w, 0.0)
+
+    def step(self, dt_s: float, rotor_speed_cmd_rad_s: RotorCommand) -> None:
+        """Advance the simulation by ``dt_s`` seconds.
+
+        Args:
+            dt_s: duration, s (> 0); split into steps of at most ``options.max_step_s``.
+            rotor_speed_cmd_rad_s: commanded rotor speeds (rad/s, (4,), mixer order)
+                held over ``dt_s``, or a function ``cmd(t_s) -> (4,)`` of simulated time.
+                A function is sampled at the RK4 stage times t, t + h/2, t + h; with
+                motor lag on, its midpoint value drives the (exactly integrated) lag.
+                Commands <= 0 stop a rotor; others are clipped to the speed limits.
+        """
+        if not dt_s > 0.0 or not math.isfinite(dt_s):
+            raise ValueError(f"step: dt_s = {dt_s} must be finite and > 0")
+        n = max(1, math.ceil(dt_s / self.options.max_step_s - 1e-9))
+        h = dt_s / n
+        if callable(rotor_speed_cmd_rad_s):
+            fn = rotor_speed_cmd_rad_s
+            for _ in range(n):
+                self._substep(h, fn, None)
+        else:
+            c = np.asarray(rotor_speed_cmd_rad_s, dtype=float).reshape(-1).tolist()
+            if len(c) != 4:
+                raise ValueError(f"step: expected 4 rotor speeds, got {len(c)}")
+            for _ in range(n):
+                self._substep(h, None, c)
+
+    def step_wrench(self, dt_s: float, thrust_n: float, moments_flu_n_m) -> None:
+        """Allocate thrust u1 (N) and moments [u2, u3, u4] (N m, FLU) to rotor speeds
+        with :class:`Allocator` (present battery limit) and :meth:`step`."""
+        self.step(dt_s, self.allocate(thrust_n, moments_flu_n_m))
+
+    def allocate(self, thrust_n: float, moments_flu_n_m) -> np.ndarray:
+        """Rotor speed commands (rad/s, (4,)) for a wrench, within the present speed limits."""
+        return self.allocator.allocate(thrust_n, moments_flu_n_m, self._w_max_eff)
+
+    @property
+    def state(self) -> VehicleState:
+        """The body origin's state (``t_s`` = simulated time), ENU / FLU."""
+        s = self._s
+        px, py, pz, vx, vy, vz = s[0:6]
+        cx, cy, cz = self._com_flu
+        if cx or cy or cz:
+            r = _rotmat(*s[6:10])
+            wx, wy, wz = s[10:13]
+            ox, oy, oz = wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx
+            px -= r[0] * cx + r[1] * cy + r[2] * cz
+            py -= r[3] * cx + r[4] * cy + r[5] * cz
+            pz -= r[6] * cx + r[7] * cy + r[8] * cz
+            vx -= r[0] * ox + r[1] * oy + r[2] * oz
+            vy -= r[3] * ox + r[4] * oy + r[5] * oz
+            vz -= r[6] * ox + r[7] * oy + r[8] * oz
+        return VehicleState(
+            self._t,
+            np.array([px, py, pz]),
+            np.array([vx, vy, vz]),
+            np.array(s[6:10]),
+            np.array(s[10:13]),
+        )
+
+    @property
+    def t_s(self) -> float:
+        """Simulated time, s."""
+        return self._t
+
+    @property
+    def rotor_speed_rad_s(self) -> np.ndarray:
+        """Present rotor speeds, rad/s, (4,), mixer order."""
+        return np.array(self._w)
+
+    @property
+    def rotor_speed_max_rad_s(self) -> float:
+        """Top rotor speed the battery allows now, rad/s."""
+        return self._w_max_eff
+
+    @property
+    def landed(self) -> bool:
+        """Resting on a surface (rotors cannot lift it)."""
+        return self._landed
+
+    @property
+    def in_contact(self) -> bool:
+        """Touching a surface (landed, or skimming it with thrust >= weight)."""
+        return self._in_contact
+
+    @property
+    def touchdown(self) -> Touchdown | None:
+        """The latest touchdown, or ``None`` if the vehicle has not come down yet."""
+        return self._touchdowns[-1] if self._touchdowns else None
+
+    @property
+    def touchdowns(self) -> tuple[Touchdown, ...]:
+        """Every touchdown since the last reset, oldest first."""
+        return tuple(self._touchdowns)
+
+    @property
+    def payload_attached(self) -> bool:
+        """Whether the gripper holds the target."""
+        return self._payload
+
+    @property
+    def grasp_events(self) -> tuple[GraspEvent, ...]:
+        """Every pass into the target's capture radius since the last reset."""
+        return tuple(self._grasp_events)
+
+    @property
+    def payload_position_enu_m(self) -> np.ndarray | None:
+        """Payload centre, ENU, m, or ``None`` without payload."""
+        if not self._payload:
+            return None
+        if self._pend_state is not None:
+            return np.array(self._pend_state[0:3])
+        return self._gripper_point()[0]
+
+    @property
+    def mass_kg(self) -> float:
+        """Current total mass, kg (vehicle plus payload if held)."""
+        return self._mass_rigid + (self._payload_mass if self._pend_state is not None else 0.0)
+
+    @property
+    def inertia_kg_m2(self) -> np.ndarray:
+        """Inertia about the current (rigid-body) centre of mass, body FLU axes, kg m^2."""
+        return self._inertia.copy()
+
+    @property
+    def battery(self) -> BatteryState:
+        """Voltage, current and remaining charge."""
+        return BatteryState(self._voltage, self._current, self._soc)
+
+    # ---------------------------------------------------------------- internals
+
+    def _rebuild(self) -> None:
+        """Pack the constants of :func:`_deriv` (after a reset or a change of payload)."""
+        veh, o = self.vehicle, self.options
+        cx, cy, cz = self._com_flu
+        ax = [float(r.position_flu_m[0]) - cx for r in veh.rotors]
+        ay = [float(r.position_flu_m[1]) - cy for r in veh.rotors]
+        az = -cz
+        km = [r.yaw_moment_sign * veh.k_m for r in veh.rotors]
+        J = self._inertia
+        Ji = np.linalg.inv(J)
+        self._Pr = (*ax, *ay, *km)
+        self._Pd = (
+            *ax, *ay, az,
+            *[a * a for a in ax], *[b * b for b in ay], *[a * b for a, b in zip(ax, ay)],
+            o.rotor_drag_xy_kg_rad, o.rotor_drag_z_kg_rad,
+            *o.body_drag_n_s2_m2, bool(o.rotor_drag), bool(o.body_drag),
+        )
+        self._drag_on = bool(o.rotor_drag or o.body_drag)
+        self._P = (
+            1.0 / self._mass_rigid, veh.gravity_m_s2,
+            *[float(x) for x in J.reshape(-1)],
+            *[float(x) for x in Ji.reshape(-1)],
+        )
+        self._hubs = [(float(r.position_flu_m[0]) - cx, float(r.position_flu_m[1]) - cy, float(r.position_flu_m[2]) - cz) for r in veh.rotors]
+        kf = veh.k_f
+        self._kfs_const = (kf, kf, kf, kf)
+        self._lag_on = bool(o.motor_lag) and veh.motor_time_constant_s > 0.0
+        self._p_coef = veh.k_m / o.propulsion_efficiency
+        # ground effect: skip when every hub is this far above the highest surface
+        reach = max(math.sqrt(x * x + y * y + z * z) for x, y, z in self._hubs)
+        self._ge_far = reach + _GE_CUTOFF_RADII * o.rotor_radius_m
+        self._ge_top = max([self.world.floor_height_m] + [p.height_m for p in self.world.surfaces])
+        if self._pend_state is not None:
+            d = o.gripper_offset_flu_m
+            self._pend = (1.0 / self._payload_mass, d[0], d[1], d[2], o.pendulum_damping_n_s_m)
+        else:
+            self._pend = None
+
+    def _settle(self) -> None:
+        """Landed: stop, keep the heading, level the attitude."""
+        s = self._s
+        qw, qz = s[6], s[9]
+        yaw = math.atan2(2.0 * (qw * qz + s[7] * s[8]), 1.0 - 2.0 * (s[8] * s[8] + qz * qz))
+        s[3:6] = [0.0, 0.0, 0.0]
+        s[6:10] = [math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw)]
+        s[10:13] = [0.0, 0.0, 0.0]
+        if self._pend_state is not None:
+            self._pend_state[3:6] = [0.0, 0.0, 0.0]
+
+    def _clip(self, c) -> list[float]:
+        lo, hi = self.vehicle.rotor_speed_min_rad_s, self._w_max_eff
+        return [0.0 if x <= 0.0 else (lo if x < lo else (hi if x > hi else x)) for x in c]
+
+    def _thrust_coefficients(self, s) -> tuple[float, float, float, float]:
+        """k_f times the Cheeseman-Bennett ratio for each rotor (held over a step).
+
+        Above ``_GE_CUTOFF_RADII`` rotor radii over every surface the ratio differs
+        from 1 by less than 1e-4 and is taken as 1.
+        """
+        pz = s[2]
+        if pz - self._ge_top > self._ge_far:
+            return self._kfs_const
+        o = self.options
+        kf = self.vehicle.k_f
+        qw, qx, qy, qz = s[6], s[7], s[8], s[9]
+        r = _rotmat(qw, qx, qy, qz)
+        px, py = s[0], s[1]
+        rr = o.rotor_radius_m
+        h_min = o.ground_effect_min_height_ratio * rr
+        world = self.world
+        simple = not world.surfaces
+        floor = world.floor_height_m
+        out = []
+        for hx, hy, hz in self._hubs:
+            z = pz + r[6] * hx + r[7] * hy + r[8] * hz
+            if simple:
+                h = z - floor
+            else:
+                x = px + r[0] * hx + r[1] * hy + r[2] * hz
+                y = py + r[3] * hx + r[4] * hy + r[5] * hz
+                h = z - world.support_height(x, y, z)
+            if h < h_min:
+                h = h_min
+            a = rr / (4.0 * h)
+            out.append(kf / (1.0 - a * a))
+        return tuple(out)
+
+    def _ext(self) -> tuple[float, ...]:
+        o = self.options
+        if o.disturbance_force_std_n == 0.0 and o.disturbance_torque_std_n_m == 0.0:
+            return _NO_EXT
+        if self._noise is None or self._noise_i >= len(self._noise):
+            scale = np.array([o.disturbance_force_std_n] * 3 + [o.disturbance_torque_std_n_m] * 3)
+            self._noise = self._rng.standard_normal((1024, 6)) * scale
+            self._noise_i = 0
+        e = self._noise[self._noise_i].tolist()
+        self._noise_i += 1
+        return tuple(e)
+
+    def _update_battery(self, w, h: float) -> None:
+        """Terminal voltage, current and charge after drawing the power of rotor speeds ``w`` for ``h`` s."""
+        o = self.options
+        if not o.battery:
+            self._voltage = o.battery_reference_voltage_v
+            self._current = 0.0
+            self._w_max_eff = self.vehicle.rotor_speed_max_rad_s
+            return
+        w1, w2, w3, w4 = w
+        p = self._p_coef * (w1 * w1 * w1 + w2 * w2 * w2 + w3 * w3 * w3 + w4 * w4 * w4) + o.avionics_power_w
+        soc = self._soc
+        seg_lo, seg_hi, v0, slope = self._ocv_segment
+        if not seg_lo <= soc <= seg_hi:
+            i = bisect.bisect_right(_LIPO_SOC, soc) - 1
+            i = min(max(i, 0), len(_LIPO_SOC) - 2)
+            a, b = _LIPO_SOC[i], _LIPO_SOC[i + 1]
+            slope = o.battery_cells * (_LIPO_V[i + 1] - _LIPO_V[i]) / (b - a)
+            v0 = o.battery_cells * _LIPO_V[i] - slope * a
+            self._ocv_segment = (a, b, v0, slope)
+        v_oc = v0 + slope * soc
+        disc = v_oc * v_oc - 4.0 * p * o.battery_internal_resistance_ohm
+        v = 0.5 * (v_oc + math.sqrt(disc)) if disc > 0.0 else 0.5 * v_oc  # beyond: max-power point
+        cur = p / v
+        self._voltage = v
+        self._current = cur
+        if h > 0.0:
+            soc -= cur * h / (3.6 * o.battery_capacity_mah)
+            self._soc = soc if soc > 0.0 else 0.0
+        ratio = v / o.battery_reference_voltage_v
+        self._w_max_eff = self.vehicle.rotor_speed_max_rad_s * (ratio if ratio < 1.0 else 1.0)
+
+    def _gripper_point(self, s=None) -> tuple[np.ndarray, np.ndarray]:
+        """Gripper point position and velocity, ENU (from the body origin's state)."""
+        st = self.state if s is None else s
+        r = _rotmat(*st.attitude_q_enu_flu)
+        R = np.array(r).reshape(3, 3)
+        d = np.array(self.options.gripper_offset_flu_m)
+        return st.position_enu_m + R @ d, st.velocity_enu_m_s + R @ np.cross(st.omega_flu_rad_s, d)
+
+    def _rotor_speeds(self, h, fn, c):
+        """Rotor speeds at t, t + h/2 and t + h of a step of ``h`` s."""
+        lo, hi = self.vehicle.rotor_speed_min_rad_s, self._w_max_eff
+        if fn is not None:
+            t0 = self._t
+            ca = [0.0 if x <= 0.0 else (lo if x < lo else (hi if x > hi else x)) for x in np.asarray(fn(t0), dtype=float).tolist()]
+            cb = [0.0 if x <= 0.0 else (lo if x < lo else (hi if x > hi else x)) for x in np.asarray(fn(t0 + 0.5 * h), dtype=float).tolist()]
+            cc = [0.0 if x <= 0.0 else (lo if x < lo else (hi if x > hi else x)) for x in np.asarray(fn(t0 + h), dtype=float).tolist()]
+        else:
+            ca = cb = cc = [0.0 if x <= 0.0 else (lo if x < lo else (hi if x > hi else x)) for x in c]
+        if not self._lag_on:
+            return ca, cb, cc
+        hc, e1, e2 = self._lag_cache
+        if hc != h:
+            e1 = math.exp(-0.5 * h / self.vehicle.motor_time_constant_s)
+            e2 = e1 * e1
+            self._lag_cache = (h, e1, e2)
+        # exact solution of w' = (m - w) / tau with the (midpoint) command m held
+        w1, w2, w3, w4 = self._w
+        m1, m2, m3, m4 = cb
+        wb = [m1 + (w1 - m1) * e1, m2 + (w2 - m2) * e1, m3 + (w3 - m3) * e1, m4 + (w4 - m4) * e1]
+        wc = [m1 + (w1 - m1) * e2, m2 + (w2 - m2) * e2, m3 + (w3 - m3) * e2, m4 + (w4 - m4) * e2]
+        return self._w, wb, wc
+
+    def _substep(self, h: float, fn, c) -> None:
+        o = self.options
+        wa, wb, wc = self._rotor_speeds(h, fn, c)
+        s0 = self._s
+        kfs = self._thrust_coefficients(s0) if o.ground_effect else self._kfs_const
+        ext = self._ext()
+        if self._drag_on:
+            d = _drag(s0, wa, self._Pd)
+            ext = (ext[0] + d[0], ext[1] + d[1], ext[2] + d[2], ext[3] + d[3], ext[4] + d[4], ext[5] + d[5])
+        g = self.vehicle.gravity_m_s2
+        if self._landed:
+            r22 = 1.0 - 2.0 * (s0[7] * s0[7] + s0[8] * s0[8])
+            lift = (kfs[0] * wc[0] ** 2 + kfs[1] * wc[1] ** 2 + kfs[2] * wc[2] ** 2 + kfs[3] * wc[3] ** 2) * r22
+            if lift + ext[2] <= self.mass_kg * g:
+                self._w = list(wc)
+                self._update_battery(wc, h)
+                self._t += h
+                return
+            self._landed = False
+        pend = self._pend
+        P = self._P
+        Pr = self._Pr
+        ub = _rotor_terms(wb, kfs, Pr)
+        ua = ub if wa is wb else _rotor_terms(wa, kfs, Pr)
+        uc = ub if wc is wb else _rotor_terms(wc, kfs, Pr)
+        if pend is not None:
+            s1 = _rk4(s0 + self._pend_state, h, ua, ub, uc, ext, P, pend)
+            self._pend_state = s1[13:19]
+            s1 = s1[:13]
+        else:
+            s1 = _rk4(s0, h, ua, ub, uc, ext, P, None)
+        n = math.sqrt(s1[6] * s1[6] + s1[7] * s1[7] + s1[8] * s1[8] + s1[9] * s1[9])
+        s1[6] /= n
+        s1[7] /= n
+        s1[8] /= n
+        s1[9] /= n
+        self._s = s1
+        if pend is not None:
+            self._project_pendulum()
+        self._w = list(wc)
+        t0 = self._t
+        self._t = t0 + h
+        self._contact(s0, t0, h, kfs, wc, ext)
+        if self.world.grasp_target is not None and not self._payload:
+            self._check_grasp(s0)
+        self._update_battery(wc, h)
+
+    def _origin_z(self, s) -> float:
+        cx, cy, cz = self._com_flu
+        if not (cx or cy or cz):
+            return s[2]
+        r = _rotmat(s[6], s[7], s[8], s[9])
+        return s[2] - (r[6] * cx + r[7] * cy + r[8] * cz)
+
+    def _contact(self, s0, t0, h, kfs, wc, ext) -> None:
+        off = self.options.contact_offset_m
+        s1 = self._s
+        if self._com_flu == (0.0, 0.0, 0.0):
+            z0 = s0[2] - off
+            z1 = s1[2] - off
+        else:
+            z0 = self._origin_z(s0) - off
+            z1 = self._origin_z(s1) - off
+        if not self._in_contact and (z1 > self._ge_top or (z1 >= z0 and z1 >= self.world.floor_height_m)):
+            return  # above every surface, or not descending: nothing to touch
+        hit = self.world.first_crossing(s0[0], s0[1], z0, s1[0], s1[1], z1)
+        if hit is None:
+            if z1 > z0 or z1 > self.world.support_height(s1[0], s1[1], z1) + 1e-9:
+                self._in_contact = False
+            return
+        f, sup = hit
+        # Refine the crossing on the cubic Hermite interpolant of the step (positions and
+        # velocities at both ends; exact for constant acceleration), by bisection.
+        target_z = sup.height_m + (s1[2] - z1)
+        if f > 0.0 and z0 > sup.height_m:
+            lo_f, hi_f = 0.0, 1.0
+            for _ in range(48):
+                mid = 0.5 * (lo_f + hi_f)
+                if _hermite(s0[2], s0[5], s1[2], s1[5], h, mid)[0] > target_z:
+                    lo_f = mid
+                else:
+                    hi_f = mid
+            f = 0.5 * (lo_f + hi_f)
+        ptd = [_hermite(s0[j], s0[3 + j], s1[j], s1[3 + j], h, f) for j in range(3)]
+        vtd = [pv[1] for pv in ptd]
+        s1[2] += sup.height_m - z1  # clamp the contact point to the surface
+        if s1[5] < 0.0:
+            s1[5] = 0.0
+        if not self._in_contact and vtd[2] < 0.0:
+            pos_o = self.state.position_enu_m
+            self._touchdowns.append(
+                Touchdown(
+                    t0 + f * h,
+                    np.array([ptd[0][0] - (s1[0] - pos_o[0]), ptd[1][0] - (s1[1] - pos_o[1]), sup.height_m + off]),
+                    np.array(vtd),
+                    sup.name,
+                )
+            )
+        self._in_contact = True
+        r1 = _rotmat(s1[6], s1[7], s1[8], s1[9])
+        lift = (kfs[0] * wc[0] ** 2 + kfs[1] * wc[1] ** 2 + kfs[2] * wc[2] ** 2 + kfs[3] * wc[3] ** 2) * r1[8]
+        if lift + ext[2] <= self.mass_kg * self.vehicle.gravity_m_s2:
+            self._landed = True
+            # Stick where it touched (static friction), then settle level.
+            s1[0] = ptd[0][0]
+            s1[1] = ptd[1][0]
+            self._settle()
+            self._s[2] = sup.height_m + off + (self._s[2] - self._origin_z(self._s))
+            if self._pend_state is not None:
+                self._project_pendulum()
+
+    def _project_pendulum(self) -> None:
+        """Put the payload back on its link (|r| = L, no radial relative velocity)."""
+        st = self._s
+        ps = self._pend_state
+        r = _rotmat(st[6], st[7], st[8], st[9])
+        dx, dy, dz = self.options.gripper_offset_flu_m
+        wx, wy, wz = st[10:13]
+        gx = st[0] + r[0] * dx + r[1] * dy + r[2] * dz
+        gy = st[1] + r[3] * dx + r[4] * dy + r[5] * dz
+        gz = st[2] + r[6] * dx + r[7] * dy + r[8] * dz
+        ox, oy, oz = wy * dz - wz * dy, wz * dx - wx * dz, wx * dy - wy * dx
+        vgx = st[3] + r[0] * ox + r[1] * oy + r[2] * oz
+        vgy = st[4] + r[3] * ox + r[4] * oy + r[5] * oz
+        vgz = st[5] + r[6] * ox + r[7] * oy + r[8] * oz
+        rx, ry, rz = ps[0] - gx, ps[1] - gy, ps[2] - gz
+        n = math.sqrt(rx * rx + ry * ry + rz * rz)
+        ex, ey, ez = rx / n, ry / n, rz / n
+        L = self.world.grasp_target.pendulum_length_m  # type: ignore[union-attr]
+        ux, uy, uz = ps[3] - vgx, ps[4] - vgy, ps[5] - vgz
+        ur = ux * ex + uy * ey + uz * ez
+        self._pend_state = [
+            gx + L * ex, gy + L * ey, gz + L * ez,
+            ps[3] - ur * ex, ps[4] - ur * ey, ps[5] - ur * ez,
+        ]
+
+    def _check_grasp(self, s0) -> None:
+        target = self.world.grasp_target
+        assert target is not None
+        d = self.options.gripper_offset_flu_m
+        c = target.center_enu_m
+        s1 = self._s
+        # Cheap reject: far from the target.
+        reach = math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2) + target.capture_radius_m
+        step_len = math.dist(s0[0:3], s1[0:3])
+        if math.dist(s1[0:3], (float(c[0]), float(c[1]), float(c[2]))) > reach + step_len + 0.1:
+            self._inside_capture = False
+            return
+        g0 = self._gripper_from(s0)
+        g1 = self._gripper_from(s1)
+        seg = g1 - g0
+        l2 = float(seg @ seg)
+        f = 0.0 if l2 < 1e-18 else min(1.0, max(0.0, float((c - g0) @ seg) / l2))
+        dist = float(np.linalg.norm(g0 + f * seg - c))
+        if dist > target.capture_radius_m:
+            self._inside_capture = False
+            return
+        if self._inside_capture:
+            return
+        self._inside_capture = True
+        _, vg = self._gripper_point()
+        ok, speed, angle, reason = target.approach_ok(vg)
+        self._grasp_events.append(GraspEvent(self._t, ok, speed, angle, reason))
+        if ok:
+            self._attach(target)
+
+    def _gripper_from(self, s) -> np.ndarray:
+        cx, cy, cz = self._com_flu
+        d = self.options.gripper_offset_flu_m
+        r = _rotmat(s[6], s[7], s[8], s[9])
+        R = np.array(r).reshape(3, 3)
+        return np.array(s[0:3]) + R @ (np.array(d) - np.array([cx, cy, cz]))
+
+    def _attach(self, target) -> None:
+        """Close the gripper: inelastic pick-up of the payload (linear momentum conserved)."""
+        st = self.state
+        m = self._mass_rigid
+        mp = float(target.mass_kg)
+        self._payload = True
+        self._payload_mass = mp
+        R = np.array(_rotmat(*st.attitude_q_enu_flu)).reshape(3, 3)
+        d = np.array(self.options.gripper_offset_flu_m)
+        v_new = st.velocity_enu_m_s * (m / (m + mp))
+        if self.options.pendulum:
+            # Hang it below the gripper point. The pivot passes an impulse along the link
+            # (vertical) only: the vertical momentum is shared, the payload, at rest on its
+            # rod, keeps no horizontal velocity, so it starts to swing.
+            g = st.position_enu_m + R @ d
+            L = target.pendulum_length_m
+            vz = float(st.velocity_enu_m_s[2]) * m / (m + mp)
+            self._pend_state = [float(g[0]), float(g[1]), float(g[2] - L), 0.0, 0.0, vz]
+            self._s[5] = vz
+        else:
+            # Rigid: payload (a solid sphere) at the gripper point; new CoM and inertia.
+            M = m + mp
+            c = mp * d / M
+            e3 = np.eye(3)
+            j_sphere = 0.4 * mp * target.sphere_radius_m**2 * e3
+            rv = -c  # vehicle CoM (the origin) relative to the new CoM
+            rp = d - c
+            J = (
+                self._inertia
+                + m * (float(rv @ rv) * e3 - np.outer(rv, rv))
+                + j_sphere
+                + mp * (float(rp @ rp) * e3 - np.outer(rp, rp))
+            )
+            self._mass_rigid = M
+            self._com_flu = (float(c[0]), float(c[1]), float(c[2]))
+            self._inertia = J
+            p_com = st.position_enu_m + R @ c
+            v_com = v_new  # momentum of vehicle + resting payload over the new mass
+            self._s[0:3] = [float(x) for x in p_com]
+            self._s[3:6] = [float(x) for x in v_com]
+        self._rebuild()

@@ -1,0 +1,540 @@
+"""Tests of sitl_stub.physics against independent truths (closed forms, conservation laws).
+
+Every expected value below is computed here from first principles (kinematics,
+Euler's equations, the Cheeseman-Bennett formula, the two-body reduced mass), not
+by calling the code under test a second way.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from offboard.config import load_vehicle
+from offboard.frames import quat_to_rotmat
+from offboard.planner.flatness import flat_to_state
+from offboard.types import FlatOutput, VehicleState
+from sitl_stub.physics import Allocator, PhysicsOptions, Quadrotor
+from sitl_stub.world import GraspTarget, PerchSurface, World
+
+VEHICLE = load_vehicle("hummingbird")
+G = VEHICLE.gravity_m_s2
+M = VEHICLE.mass_kg
+W_HOVER = math.sqrt(M * G / (4.0 * VEHICLE.k_f))
+
+
+def state(position, velocity=(0.0, 0.0, 0.0), q=(1.0, 0.0, 0.0, 0.0), omega=(0.0, 0.0, 0.0), t_s=0.0):
+    return VehicleState(
+        t_s, np.array(position, float), np.array(velocity, float), np.array(q, float), np.array(omega, float)
+    )
+
+
+def rotor_speeds_for(u1: float, moments) -> np.ndarray:
+    """Invert eq. (3) directly (no saturation) for a test command."""
+    w_sq = np.linalg.solve(VEHICLE.mixer, np.array([u1, *moments]))
+    assert np.all(w_sq > 0)
+    return np.sqrt(w_sq)
+
+
+# ------------------------------------------------------------------ rigid body
+
+
+def test_hover_at_the_flatness_rotor_speed_stays_put():
+    """GIVEN the ideal model at 1 m, level, at rest
+    WHEN the rotors spin at the speed the flatness map gives for hover, sqrt(m g / 4 k_f)
+    THEN after 5 s the vehicle has not moved and not rotated."""
+    flat = flat_to_state(FlatOutput.hover(np.array([0.0, 0.0, 1.0])), VEHICLE)
+    w = flat.rotor_speed_rad_s[0]
+    np.testing.assert_allclose(w, W_HOVER, rtol=1e-12)
+    quad = Quadrotor(VEHICLE, World(), PhysicsOptions.ideal(), state([0.0, 0.0, 1.0]))
+    quad.step(5.0, w)
+    s = quad.state
+    assert s.t_s == pytest.approx(5.0)
+    np.testing.assert_allclose(s.position_enu_m, [0.0, 0.0, 1.0], atol=1e-9)
+    np.testing.assert_allclose(s.velocity_enu_m_s, 0.0, atol=1e-9)
+    np.testing.assert_allclose(s.attitude_q_enu_flu, [1.0, 0.0, 0.0, 0.0], atol=1e-12)
+    assert not quad.landed
+
+
+def test_free_fall_follows_the_parabola():
+    """GIVEN the ideal model at rest 20 m up, moving sideways at 1 m/s
+    WHEN the rotors are stopped
+    THEN z(t) = z0 - g t^2 / 2 and x(t) = t, to rounding, until it hits the floor."""
+    quad = Quadrotor(VEHICLE, World(), PhysicsOptions.ideal(), state([0.0, 0.0, 20.0], [1.0, 0.0, 0.0]))
+    for t in (0.1, 0.5, 1.0, 1.5, 2.0):
+        quad.step(t - quad.state.t_s, np.zeros(4))
+        p = quad.state.position_enu_m
+        assert p[2] == pytest.approx(20.0 - 0.5 * G * t * t, abs=1e-9)
+        assert p[0] == pytest.approx(t, abs=1e-9)
+    assert not quad.landed
+
+
+def test_pure_yaw_torque_gives_u4_over_jzz():
+    """GIVEN the ideal model hovering level
+    WHEN the rotors make u1 = m g, u2 = u3 = 0 and u4 = 2e-3 N m
+    THEN the yaw rate grows as u4 / Jzz t, yaw as u4 / (2 Jzz) t^2, and it stays in place."""
+    u4 = 2e-3
+    jzz = VEHICLE.inertia_kg_m2[2, 2]
+    quad = Quadrotor(VEHICLE, World(), PhysicsOptions.ideal(), state([0.0, 0.0, 1.0]))
+    t = 0.8
+    quad.step(t, rotor_speeds_for(M * G, [0.0, 0.0, u4]))
+    s = quad.state
+    np.testing.assert_allclose(s.omega_flu_rad_s, [0.0, 0.0, u4 / jzz * t], atol=1e-9)
+    yaw = 2.0 * math.atan2(s.attitude_q_enu_flu[3], s.attitude_q_enu_flu[0])
+    assert yaw == pytest.approx(0.5 * u4 / jzz * t * t, abs=1e-9)
+    np.testing.assert_allclose(s.position_enu_m, [0.0, 0.0, 1.0], atol=1e-9)
+
+
+def test_torque_free_rotation_conserves_energy_and_world_angular_momentum():
+    """GIVEN a body with three distinct principal inertias tumbling (rotors stopped, high up)
+    WHEN it falls freely for 4 s at 1 kHz
+    THEN its rotational energy and its angular momentum in the world frame are conserved
+    and its quaternion stays unit."""
+    J = np.diag([2.0e-3, 3.0e-3, 4.5e-3])
+    vehicle = dataclasses.replace(VEHICLE, inertia_kg_m2=J)
+    omega0 = np.array([4.0, 0.3, 2.5])  # near the unstable middle axis is avoided; a real tumble
+    quad = Quadrotor(vehicle, World(), PhysicsOptions.ideal(), state([0.0, 0.0, 500.0], omega=omega0))
+
+    def invariants(s: VehicleState) -> tuple[float, np.ndarray]:
+        w = s.omega_flu_rad_s
+        R = quat_to_rotmat(s.attitude_q_enu_flu)
+        return 0.5 * float(w @ J @ w), R @ (J @ w)
+
+    e0, l0 = invariants(quad.state)
+    for _ in range(4):
+        quad.step(1.0, np.zeros(4))
+        e, l = invariants(quad.state)
+        assert e == pytest.approx(e0, rel=1e-9)
+        np.testing.assert_allclose(l, l0, rtol=0, atol=1e-9 * np.linalg.norm(l0))
+        assert np.linalg.norm(quad.state.attitude_q_enu_flu) == pytest.approx(1.0, abs=1e-12)
+    assert not np.allclose(quad.state.omega_flu_rad_s, omega0)  # it did tumble
+
+
+# ------------------------------------------------------------------ actuators
+
+
+def test_motor_lag_is_first_order_with_the_vehicle_time_constant():
+    """GIVEN rotors at hover speed, motor lag on, everything else off
+    WHEN the command steps to 600 rad/s
+    THEN w(t) = 600 + (w_h - 600) exp(-t / tau)."""
+    tau = VEHICLE.motor_time_constant_s
+    quad = Quadrotor(VEHICLE, World(), PhysicsOptions.ideal(motor_lag=True), state([0.0, 0.0, 50.0]))
+    np.testing.assert_allclose(quad.rotor_speed_rad_s, W_HOVER)
+    for t in (0.01, 0.05, 0.2):
+        quad.step(t - quad.state.t_s, np.full(4, 600.0))
+        expected = 600.0 + (W_HOVER - 600.0) * math.exp(-t / tau)
+        np.testing.assert_allclose(quad.rotor_speed_rad_s, expected, rtol=1e-9)
+
+
+def test_rotor_commands_are_clipped_to_the_limits_and_zero_stops():
+    """GIVEN the ideal model
+    WHEN commands below w_min, above w_max and exactly 0 are sent
+    THEN the rotors run at w_min, w_max and 0."""
+    quad = Quadrotor(VEHICLE, World(), PhysicsOptions.ideal(), state([0.0, 0.0, 50.0]))
+    quad.step(1e-3, np.array([1.0, 5000.0, 0.0, -3.0]))
+    np.testing.assert_allclose(
+        quad.rotor_speed_rad_s, [VEHICLE.rotor_speed_min_rad_s, VEHICLE.rotor_speed_max_rad_s, 0.0, 0.0]
+    )
+
+
+def mixer_output(w: np.ndarray) -> np.ndarray:
+    return VEHICLE.mixer @ (w * w)
+
+
+def test_allocation_without_saturation_inverts_the_mixer():
+    """GIVEN a wrench well inside the rotors' range
+    WHEN allocated
+    THEN the mixer of eq. (3) gives it back exactly."""
+    u = np.array([M * G, 0.02, -0.03, 1e-3])
+    w = Allocator(VEHICLE).allocate(u[0], u[1:])
+    np.testing.assert_allclose(mixer_output(w), u, rtol=1e-9, atol=1e-12)
+
+
+def test_allocation_at_full_thrust_keeps_roll_and_gives_up_thrust():
+    """GIVEN a thrust at the top of the range and a large roll moment
+    WHEN allocated
+    THEN the roll moment is delivered exactly, the thrust is lowered, and the rotors are in range."""
+    wmin, wmax = VEHICLE.rotor_speed_min_rad_s, VEHICLE.rotor_speed_max_rad_s
+    u1 = 4 * VEHICLE.k_f * wmax**2 * 0.98
+    roll = 0.4  # N m: needs a thrust difference of 2.3 N between rotors 2 and 4
+    w = Allocator(VEHICLE).allocate(u1, [roll, 0.0, 0.0])
+    out = mixer_output(w)
+    assert out[1] == pytest.approx(roll, rel=1e-9)
+    assert out[2] == pytest.approx(0.0, abs=1e-9)
+    assert out[0] < u1
+    assert np.all(w <= wmax + 1e-9) and np.all(w >= wmin - 1e-9)
+
+
+def test_allocation_at_low_thrust_raises_thrust_to_keep_pitch():
+    """GIVEN a thrust below what a large pitch moment needs (rotors would go under w_min)
+    WHEN allocated
+    THEN the pitch moment is delivered exactly and the thrust is raised."""
+    u1 = 4 * VEHICLE.k_f * VEHICLE.rotor_speed_min_rad_s**2 * 1.2
+    pitch = -0.2
+    w = Allocator(VEHICLE).allocate(u1, [0.0, pitch, 0.0])
+    out = mixer_output(w)
+    assert out[2] == pytest.approx(pitch, rel=1e-9)
+    assert out[0] > u1
+
+
+def test_allocation_sacrifices_yaw_before_roll_and_thrust():
+    """GIVEN no yaw headroom, a high thrust with a roll demand that just fits, and a large yaw demand
+    WHEN allocated
+    THEN roll is exact, thrust is that of the roll-only allocation, and yaw is cut but keeps its sign."""
+    wmax = VEHICLE.rotor_speed_max_rad_s
+    u1 = 4 * VEHICLE.k_f * wmax**2 * 0.8
+    alloc = Allocator(VEHICLE, yaw_headroom=0.0)
+    base = mixer_output(alloc.allocate(u1, [0.4, 0.0, 0.0]))
+    out = mixer_output(alloc.allocate(u1, [0.4, 0.0, 0.5]))
+    assert out[1] == pytest.approx(0.4, rel=1e-9)
+    assert out[2] == pytest.approx(0.0, abs=1e-9)
+    assert out[0] == pytest.approx(base[0], rel=1e-9)
+    assert 0.0 < out[3] < 0.5
+
+
+def test_allocation_yaw_headroom_trades_some_thrust_for_yaw_as_px4():
+    """GIVEN PX4's 15 % yaw headroom, a high thrust with a roll demand, and a moderate yaw demand
+    WHEN allocated
+    THEN roll and yaw are exact and the thrust is lowered to make room (PX4 mixYaw)."""
+    wmax = VEHICLE.rotor_speed_max_rad_s
+    u1 = 4 * VEHICLE.k_f * wmax**2 * 0.8
+    alloc = Allocator(VEHICLE, yaw_headroom=0.15)
+    base = mixer_output(alloc.allocate(u1, [0.3, 0.0, 0.0]))
+    out = mixer_output(alloc.allocate(u1, [0.3, 0.0, 0.1]))
+    np.testing.assert_allclose(out[1:], [0.3, 0.0, 0.1], rtol=1e-9, atol=1e-12)
+    assert out[0] < base[0] - 0.1
+
+
+# ------------------------------------------------------------------ aerodynamics, battery
+
+
+@pytest.mark.parametrize("height_m", [0.02, 0.05, 0.1, 0.2, 0.4, 1.0])
+def test_ground_effect_thrust_ratio_matches_cheeseman_bennett(height_m):
+    """GIVEN a level vehicle at rest with its rotor hubs height_m above the floor, ground effect on
+    WHEN the rotors spin at a fixed speed for one short step
+    THEN the thrust inferred from the acceleration over k_f sum w^2 is 1 / (1 - (R / 4 z)^2),
+    with z clipped at R / 2."""
+    R = 0.1
+    opts = PhysicsOptions.ideal(ground_effect=True, rotor_radius_m=R, ground_effect_min_height_ratio=0.5)
+    quad = Quadrotor(VEHICLE, World(), opts, state([0.0, 0.0, height_m], [0.0, 0.0, 1e-9]))
+    w = 500.0
+    dt = 1e-4
+    quad.step(dt, np.full(4, w))
+    thrust = M * (quad.state.velocity_enu_m_s[2] - 1e-9) / dt + M * G
+    z = max(height_m, 0.5 * R)
+    expected = 1.0 / (1.0 - (R / (4.0 * z)) ** 2)
+    assert thrust / (4 * VEHICLE.k_f * w * w) == pytest.approx(expected, rel=1e-6)
+
+
+def test_ground_effect_also_acts_over_a_perch_platform():
+    """GIVEN a platform 1 m up and a vehicle hovering 0.1 m above it (1.1 m over the floor)
+    WHEN the rotors spin at a fixed speed
+    THEN the thrust ratio is that of 0.1 m, not 1.1 m."""
+    R = 0.1
+    world = World(surfaces=(PerchSurface("platform", np.array([0.0, 0.0, 1.0]), np.array([1.0, 1.0])),))
+    quad = Quadrotor(VEHICLE, world, PhysicsOptions.ideal(ground_effect=True, rotor_radius_m=R), state([0, 0, 1.1]))
+    w, dt = 500.0, 1e-4
+    quad.step(dt, np.full(4, w))
+    ratio = (M * quad.state.velocity_enu_m_s[2] / dt + M * G) / (4 * VEHICLE.k_f * w * w)
+    assert ratio == pytest.approx(1.0 / (1.0 - (R / 0.4) ** 2), rel=1e-6)
+
+
+def test_rotor_and_body_drag_oppose_the_air_velocity():
+    """GIVEN a level vehicle moving east at 5 m/s with hover rotor speeds, drag on
+    WHEN it flies for 0.1 s
+    THEN it has slowed down, and the initial deceleration matches the rotor plus body drag laws."""
+    opts = PhysicsOptions.ideal(rotor_drag=True, body_drag=True)
+    quad = Quadrotor(VEHICLE, World(), opts, state([0.0, 0.0, 10.0], [5.0, 0.0, 0.0]))
+    dt = 1e-4
+    quad.step(dt, np.full(4, W_HOVER))
+    a = quad.state.velocity_enu_m_s[0] / 1.0 - 5.0
+    drag_n = 4 * opts.rotor_drag_xy_kg_rad * W_HOVER * 5.0 + opts.body_drag_n_s2_m2[0] * 25.0
+    assert a / dt == pytest.approx(-drag_n / M, rel=1e-3)
+
+
+def test_battery_sag_lowers_the_top_rotor_speed_as_charge_runs_down():
+    """GIVEN two vehicles with the battery model, one full and one at 10 % charge
+    WHEN both run their rotors flat out
+    THEN the nearly empty one has the lower voltage and the lower top speed, and V = V_oc - I R."""
+    tops, volts = [], []
+    for soc in (1.0, 0.1):
+        opts = PhysicsOptions.ideal(battery=True, battery_initial_remaining=soc)
+        quad = Quadrotor(VEHICLE, World(), opts, state([0.0, 0.0, 50.0]))
+        quad.step(0.01, np.full(4, 10_000.0))
+        b = quad.battery
+        tops.append(quad.rotor_speed_max_rad_s)
+        volts.append(b.voltage_v)
+        # electrical power = shaft power / efficiency + avionics = V I
+        w = quad.rotor_speed_rad_s
+        p = VEHICLE.k_m * float(np.sum(w**3)) / opts.propulsion_efficiency + opts.avionics_power_w
+        assert b.voltage_v * b.current_a == pytest.approx(p, rel=1e-9)
+        assert 0.0 <= b.remaining < soc
+    assert volts[1] < volts[0] and tops[1] < tops[0]
+    assert tops[1] < VEHICLE.rotor_speed_max_rad_s
+
+
+# ------------------------------------------------------------------ contact
+
+
+@pytest.mark.parametrize("max_step_s", [1e-3, 0.25])
+def test_no_tunnelling_at_ten_metres_per_second(max_step_s):
+    """GIVEN a vehicle 0.5 m up diving at 10 m/s with stopped rotors
+    WHEN one long step of 0.25 s is taken (as one integration step or 250)
+    THEN it ends on the floor, not under it, landed, with the touchdown recorded."""
+    quad = Quadrotor(VEHICLE, World(), PhysicsOptions.ideal(max_step_s=max_step_s), state([0, 0, 0.5], [0, 0, -10.0]))
+    quad.step(0.25, np.zeros(4))
+    s = quad.state
+    assert s.position_enu_m[2] == 0.0
+    np.testing.assert_allclose(s.velocity_enu_m_s, 0.0)
+    assert quad.landed
+    td = quad.touchdown
+    assert td is not None and td.surface == "floor"
+    # truth: 0.5 - 10 t - g t^2 / 2 = 0
+    t_hit = (-10.0 + math.sqrt(100.0 + 2 * G * 0.5)) / G
+    tol = 2e-3 if max_step_s > 0.01 else 1e-5
+    assert td.t_s == pytest.approx(t_hit, abs=tol)
+    assert td.velocity_enu_m_s[2] == pytest.approx(-10.0 - G * t_hit, abs=0.05 if max_step_s > 0.01 else 1e-4)
+
+
+def test_landing_records_touchdown_velocity_and_position():
+    """GIVEN a vehicle 0.3 m up sinking at 0.5 m/s and drifting east at 0.2 m/s, rotors a bit under hover
+    WHEN it comes down
+    THEN touchdown time, position and velocity are those of the constant-acceleration solution,
+    and it stays landed where it touched (friction stops the drift)."""
+    k = 0.99
+    a = G * (1 - k * k)  # net downward acceleration
+    quad = Quadrotor(VEHICLE, World(), PhysicsOptions.ideal(), state([0.0, 0.0, 0.3], [0.2, 0.0, -0.5]))
+    quad.step(1.0, np.full(4, k * W_HOVER))
+    t_hit = (-0.5 + math.sqrt(0.25 + 2 * a * 0.3)) / a
+    td = quad.touchdown
+    assert td is not None
+    assert td.t_s == pytest.approx(t_hit, abs=1e-6)
+    np.testing.assert_allclose(td.velocity_enu_m_s, [0.2, 0.0, -0.5 - a * t_hit], atol=1e-6)
+    np.testing.assert_allclose(td.position_enu_m, [0.2 * t_hit, 0.0, 0.0], atol=1e-6)
+    assert quad.landed
+    np.testing.assert_allclose(quad.state.position_enu_m, td.position_enu_m, atol=1e-9)
+    np.testing.assert_allclose(quad.state.velocity_enu_m_s, 0.0)
+
+
+def test_landed_vehicle_takes_off_when_thrust_exceeds_weight():
+    """GIVEN a vehicle landed on the floor
+    WHEN the rotors spin at hover speed and then 10 % above it
+    THEN it stays at hover speed and climbs above it."""
+    quad = Quadrotor(VEHICLE, World(), PhysicsOptions.ideal())
+    assert quad.landed and quad.state.position_enu_m[2] == 0.0
+    quad.step(0.5, np.full(4, W_HOVER))
+    assert quad.landed and quad.state.position_enu_m[2] == 0.0
+    quad.step(0.5, np.full(4, 1.1 * W_HOVER))
+    assert not quad.landed
+    climb = G * (1.1**2 - 1.0)
+    assert quad.state.position_enu_m[2] == pytest.approx(0.5 * climb * 0.25, rel=1e-3)
+
+
+def test_perch_surface_contact():
+    """GIVEN a 0.6 m platform 1 m up at x = 2, and two vehicles descending from 1.5 m at 1 m/s
+    WHEN one is above the platform and the other 1 m beside it
+    THEN the first lands on the platform at z = 1, the second goes past it to the floor."""
+    world = World(surfaces=(PerchSurface("platform", np.array([2.0, 0.0, 1.0]), np.array([0.6, 0.6])),))
+    on = Quadrotor(VEHICLE, world, PhysicsOptions.ideal(), state([2.1, 0.1, 1.5], [0.0, 0.0, -1.0]))
+    off = Quadrotor(VEHICLE, world, PhysicsOptions.ideal(), state([3.0, 0.0, 1.5], [0.0, 0.0, -1.0]))
+    for quad in (on, off):
+        quad.step(2.0, np.full(4, W_HOVER))
+    assert on.landed and on.touchdown.surface == "platform"
+    assert on.state.position_enu_m[2] == pytest.approx(1.0, abs=1e-12)
+    assert on.touchdown.t_s == pytest.approx(0.5, abs=1e-6)
+    assert off.landed and off.touchdown.surface == "floor"
+    assert off.state.position_enu_m[2] == 0.0
+
+
+def test_tilted_touchdown_settles_level_keeping_heading():
+    """GIVEN a vehicle yawed 30 deg and rolled 10 deg, falling onto the floor
+    WHEN it lands
+    THEN it rests level with the same heading and no rotation."""
+    yaw, roll = math.radians(30), math.radians(10)
+    from offboard.frames import quat_from_euler_zyx, yaw_from_quat
+
+    quad = Quadrotor(
+        VEHICLE, World(), PhysicsOptions.ideal(), state([0, 0, 0.2], q=quat_from_euler_zyx(roll, 0.0, yaw))
+    )
+    quad.step(1.0, np.zeros(4))
+    s = quad.state
+    assert quad.landed
+    assert yaw_from_quat(s.attitude_q_enu_flu) == pytest.approx(yaw, abs=1e-9)
+    R = quat_to_rotmat(s.attitude_q_enu_flu)
+    assert R[2, 2] == pytest.approx(1.0, abs=1e-12)
+    np.testing.assert_allclose(s.omega_flu_rad_s, 0.0)
+
+
+# ------------------------------------------------------------------ grasp
+
+
+TARGET = GraspTarget(center_enu_m=np.array([1.5, 0.0, 0.5]), mass_kg=0.05, sphere_radius_m=0.03)
+
+
+def fly_through_target(velocity, pendulum=False, target=TARGET):
+    """Start so that the gripper point (0.1 m below the origin) heads straight at the sphere."""
+    v = np.array(velocity, float)
+    start_gripper = TARGET.center_enu_m - v / np.linalg.norm(v) * 0.3
+    origin = start_gripper + np.array([0.0, 0.0, 0.1])
+    opts = PhysicsOptions.ideal(pendulum=pendulum, gripper_offset_flu_m=(0.0, 0.0, -0.1))
+    quad = Quadrotor(VEHICLE, World(grasp_target=target), opts, state(origin, v))
+    # hover thrust of the vehicle alone: ballistic-free straight flight until the pick-up
+    for _ in range(int(0.6 / np.linalg.norm(v) / 1e-3)):
+        quad.step(1e-3, rotor_speeds_for(quad.mass_kg * G, [0.0, 0.0, 0.0]))
+    return quad
+
+
+def test_grasp_inside_the_window_captures_and_adds_the_payload():
+    """GIVEN the target sphere (50 g) and a gripper 0.1 m below the body origin
+    WHEN the gripper passes through the sphere centre at 0.3 m/s along +a1
+    THEN the payload is attached, the mass is m + 50 g, the velocity drops by m / (m + m_p)
+    (inelastic pick-up) and the roll inertia grows by 2/5 m_p r^2 + mu d^2 (two-body reduced mass)."""
+    quad = fly_through_target([0.3, 0.0, 0.0])
+    assert quad.payload_attached
+    (event,) = quad.grasp_events
+    assert event.captured and event.speed_m_s == pytest.approx(0.3, rel=1e-6)
+    mp = TARGET.mass_kg
+    assert quad.mass_kg == pytest.approx(M + mp)
+    assert quad.state.velocity_enu_m_s[0] == pytest.approx(0.3 * M / (M + mp), rel=1e-6)
+    mu = M * mp / (M + mp)
+    jxx = VEHICLE.inertia_kg_m2[0, 0] + 0.4 * mp * TARGET.sphere_radius_m**2 + mu * 0.1**2
+    assert quad.inertia_kg_m2[0, 0] == pytest.approx(jxx, rel=1e-12)
+    np.testing.assert_allclose(quad.payload_position_enu_m[2], quad.state.position_enu_m[2] - 0.1, atol=1e-9)
+
+
+def test_grasped_payload_changes_the_dynamics():
+    """GIVEN a vehicle that has picked up the payload
+    WHEN the rotors make the thrust that hovered the vehicle alone
+    THEN it sinks with acceleration g m_p / (m + m_p)."""
+    quad = fly_through_target([0.3, 0.0, 0.0])
+    v0 = quad.state.velocity_enu_m_s[2]
+    quad.step(0.2, rotor_speeds_for(M * G, [0.0, 0.0, 0.0]))
+    a = (quad.state.velocity_enu_m_s[2] - v0) / 0.2
+    assert a == pytest.approx(-G * TARGET.mass_kg / (M + TARGET.mass_kg), rel=1e-6)
+
+
+@pytest.mark.parametrize(
+    "velocity, reason",
+    [
+        ([2.0, 0.0, 0.0], "too fast"),
+        ([0.02, 0.0, 0.0], "too slow"),
+        ([-0.3, 0.0, 0.0], "wrong direction"),
+        ([0.0, 0.3, 0.0], "wrong direction"),
+    ],
+)
+def test_grasp_outside_the_window_misses(velocity, reason):
+    """GIVEN the target with a speed window [0.05, 1] m/s within 45 deg of +a1
+    WHEN the gripper passes through it too fast, too slowly or from the wrong side
+    THEN nothing is captured, the mass is unchanged and the miss says why."""
+    quad = fly_through_target(velocity)
+    assert not quad.payload_attached
+    assert quad.mass_kg == M
+    assert [e.reason for e in quad.grasp_events] == [reason]
+
+
+def level_hold_moments(quad: Quadrotor) -> np.ndarray:
+    """A stiff test-side attitude PD that holds the body level (small-angle, about the current yaw)."""
+    s = quad.state
+    q = s.attitude_q_enu_flu
+    R = quat_to_rotmat(q)
+    # tilt error: b3 x a3 expressed in the body frame
+    err = R.T @ np.cross(R[:, 2], np.array([0.0, 0.0, 1.0]))
+    J = quad.inertia_kg_m2
+    return J @ (400.0 * np.array([err[0], err[1], 0.0]) - 40.0 * s.omega_flu_rad_s)
+
+
+def test_swinging_payload_keeps_its_link_and_damps_out():
+    """GIVEN a pick-up at 0.5 m/s with the pendulum model (link 0.1 m, damping on), the body held level
+    WHEN the vehicle then holds the combined hover thrust for 6 s
+    THEN the payload stays 0.1 m from the gripper point, swings, and the swing decays."""
+    quad = fly_through_target([0.5, 0.0, 0.0], pendulum=True)
+    assert quad.payload_attached and quad.mass_kg == pytest.approx(M + TARGET.mass_kg)
+    lateral = []
+    for _ in range(1200):
+        quad.step_wrench(0.005, quad.mass_kg * G, level_hold_moments(quad))
+        s = quad.state
+        g = s.position_enu_m + quat_to_rotmat(s.attitude_q_enu_flu) @ np.array([0.0, 0.0, -0.1])
+        r = quad.payload_position_enu_m - g
+        assert np.linalg.norm(r) == pytest.approx(TARGET.pendulum_length_m, abs=1e-9)
+        lateral.append(abs(r[0]))
+    early, late = max(lateral[:200]), max(lateral[-200:])
+    assert early > 0.01  # it swung (the payload was at rest when picked up)
+    assert late < 0.5 * early  # and the swing decays
+
+
+# ------------------------------------------------------------------ determinism
+
+
+def test_disturbances_are_seeded():
+    """GIVEN random force disturbances
+    WHEN two runs use the same seed and a third another seed
+    THEN the first two agree bit for bit and the third differs."""
+
+    def run(seed):
+        opts = PhysicsOptions(disturbance_force_std_n=0.1, disturbance_torque_std_n_m=1e-3, seed=seed)
+        quad = Quadrotor(VEHICLE, World(), opts, state([0.0, 0.0, 2.0]))
+        quad.step(0.5, np.full(4, W_HOVER))
+        return quad.state.position_enu_m
+
+    a, b, c = run(7), run(7), run(8)
+    assert np.array_equal(a, b)
+    assert not np.allclose(a, c)
+
+
+# ------------------------------------------------------------------ open loop
+
+
+def rest_to_rest_poly7(p0: float, p1: float, T: float) -> np.ndarray:
+    """Coefficients (ascending) of the 7th-order polynomial with position p0 -> p1 and zero
+    velocity, acceleration and jerk at both ends (the paper's eq. 33)."""
+    A = np.zeros((8, 8))
+    b = np.zeros(8)
+    for k in range(4):  # derivative order
+        for i in range(k, 8):
+            coeff = math.factorial(i) / math.factorial(i - k)
+            A[k, i] = coeff * (0.0 ** (i - k) if i > k else 1.0)
+            A[4 + k, i] = coeff * T ** (i - k)
+    b[0], b[4] = p0, p1
+    return np.linalg.solve(A, b)
+
+
+def poly_eval(c: np.ndarray, t: np.ndarray, order: int) -> np.ndarray:
+    d = np.polynomial.polynomial.polyder(c, order) if order else c
+    return np.polynomial.polynomial.polyval(t, d)
+
+
+def test_open_loop_flatness_rotor_speeds_track_a_smooth_trajectory_within_1_mm():
+    """GIVEN a rest-to-rest 7th-order trajectory (0, 0, 1) -> (2, 1, 1.5) m with yaw 0 -> 0.5 rad in 3 s
+    WHEN the rotor speeds of the flatness map (eq. 9-24, 3) drive the ideal model open loop at 1 kHz,
+    sampled at the RK4 stage times, from the exact initial state
+    THEN the simulated position stays within 1 mm of the trajectory for the whole 3 s."""
+    T, dt = 3.0, 1e-3
+    p0, p1 = np.array([0.0, 0.0, 1.0]), np.array([2.0, 1.0, 1.5])
+    coeffs = [rest_to_rest_poly7(a, b, T) for a, b in zip(p0, p1)]
+    yaw_c = rest_to_rest_poly7(0.0, 0.5, T)
+    half = 0.5 * dt
+    n = int(round(T / half))
+    ts = np.arange(n + 1) * half
+    deriv = [np.stack([poly_eval(c, ts, k) for c in coeffs], axis=1) for k in range(5)]
+    flat = FlatOutput(
+        ts, deriv[0], deriv[1], deriv[2], deriv[3], deriv[4],
+        poly_eval(yaw_c, ts, 0), poly_eval(yaw_c, ts, 1), poly_eval(yaw_c, ts, 2),
+    )
+    rotor = flat_to_state(flat, VEHICLE).rotor_speed_rad_s
+    assert np.all(np.isfinite(rotor))
+    assert rotor.min() > VEHICLE.rotor_speed_min_rad_s and rotor.max() < VEHICLE.rotor_speed_max_rad_s
+
+    def command(t_s: float) -> np.ndarray:
+        return rotor[int(round(t_s / half))]
+
+    quad = Quadrotor(VEHICLE, World(), PhysicsOptions.ideal(), state(p0))
+    worst = 0.0
+    for i in range(int(round(T / dt))):
+        quad.step(dt, command)
+        k = 2 * (i + 1)
+        worst = max(worst, float(np.linalg.norm(quad.state.position_enu_m - deriv[0][k])))
+    assert worst < 1e-3
+    np.testing.assert_allclose(quad.state.position_enu_m, p1, atol=1e-3)
