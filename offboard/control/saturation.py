@@ -42,7 +42,8 @@ def limit_thrust_vector(
     2. Tilt: if the angle to a3 exceeds ``max_tilt``, the horizontal part is
        shortened to ``fz tan(max_tilt)`` and ``fz`` is kept: altitude first.
     3. Magnitude: ``|f| <= thrust_max``. The vertical part may use
-       ``sqrt(max^2 - min(h, margin)^2)``, the horizontal part what is left.
+       ``sqrt(max^2 - min(h, margin)^2)``, the horizontal part what is left
+       (and never more than the tilt limit allows).
     4. Floor: ``|f| >= thrust_min`` (eps of §VI), direction kept.
 
     Returns:
@@ -69,7 +70,8 @@ def limit_thrust_vector(
         fz_top = math.sqrt(max2 - reserved)
         if fz_n > fz_top:
             fz_n = fz_top
-        h_room2 = max2 - fz_n * fz_n
+        h_tilt = fz_n * tan_max_tilt  # a lower fz must not let the tilt grow past the limit
+        h_room2 = min(max2 - fz_n * fz_n, h_tilt * h_tilt)
         if h2 > h_room2:
             s = math.sqrt(h_room2 / h2) if h2 > 0.0 else 0.0
             fx_n *= s
