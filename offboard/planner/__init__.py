@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from offboard.planner.euler_lagrange import hermite_coefficients, solve_hermite, solve_segment
+from offboard.planner.euler_lagrange import solve_hermite_coefficients, solve_segment
 from offboard.planner.qp import QPError, build_equality_qp, solve_equality_qp
 from offboard.planner.spec import PlanError, PlanningProblem, check_well_posed, parse_spec
 from offboard.planner.trajectory import Derivative, Segment, Trajectory, Vertex
@@ -97,13 +97,11 @@ def _closed_form(problem: PlanningProblem) -> Trajectory:
         # eq. (33) directly: one segment, full boundary conditions.
         pos = solve_segment(float(durations[0]), values[0], values[1])[None]
     else:
-        nodes = solve_hermite(durations, mask, values, problem.cached("hermite-position", mask))
-        pos = hermite_coefficients(durations, nodes)
+        pos = solve_hermite_coefficients(durations, values, problem.cached("hermite-position", mask))
     yaw = problem.constant_yaw_coeffs
     if yaw is None:
         ymask, yvalues = problem.yaw_pins()
-        ynodes = solve_hermite(durations, ymask, yvalues, problem.cached("hermite-yaw", ymask))
-        yaw = hermite_coefficients(durations, ynodes)[..., 0]
+        yaw = solve_hermite_coefficients(durations, yvalues, problem.cached("hermite-yaw", ymask))[..., 0]
     return Trajectory(problem.times_s, pos, yaw, method="euler-lagrange")
 
 

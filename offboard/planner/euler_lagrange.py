@@ -22,10 +22,11 @@ many independent single segments in one call.
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg.lapack import dposv as _dposv
 
 from offboard.planner.polynomial import hermite_cost_matrix, hermite_matrix_inverse
 
-__all__ = ["solve_segment", "solve_segments_batch", "solve_hermite", "HermiteStructure", "segment_costs", "hermite_coefficients", "hermite_cost_gradient"]
+__all__ = ["solve_segment", "solve_segments_batch", "solve_hermite", "HermiteStructure", "segment_costs", "solve_hermite_coefficients", "hermite_coefficients", "hermite_cost_gradient"]
 
 _POW = {r: np.arange(r, dtype=float) for r in (2, 4)}
 _POW2 = {r: np.concatenate([p, p]) for r, p in _POW.items()}
@@ -83,13 +84,19 @@ class HermiteStructure:
         in_free[self.free] = np.arange(self.n_free)
         in_fixed = np.full(pinned.size, -1)
         in_fixed[self.fixed] = np.arange(self.n_fixed)
-        gi = (np.arange(n)[:, None, None] * r + np.arange(2 * r)[None, :, None]) + 0 * np.arange(2 * r)[None, None, :]
-        gj = (np.arange(n)[:, None, None] * r + np.arange(2 * r)[None, None, :]) + 0 * np.arange(2 * r)[None, :, None]
+        seg = np.arange(n)[:, None, None] * r
+        a = np.arange(2 * r)
+        gi = np.broadcast_to(seg + a[None, :, None], (n, 2 * r, 2 * r))
+        gj = np.broadcast_to(seg + a[None, None, :], (n, 2 * r, 2 * r))
         fi, fj, pj = in_free[gi].ravel(), in_free[gj].ravel(), in_fixed[gj].ravel()
         ff = (fi >= 0) & (fj >= 0)
         fp = (fi >= 0) & (pj >= 0)
         self.sel_ff, self.idx_ff = np.flatnonzero(ff), fi[ff] * self.n_free + fj[ff]
         self.sel_fp, self.idx_fp = np.flatnonzero(fp), fi[fp] * self.n_fixed + pj[fp]
+        self.size_ff, self.size_fp = self.n_free * self.n_free, self.n_free * self.n_fixed
+        # Segment i's endpoint unknowns [node i derivs, node i+1 derivs] as one gather.
+        self.endpoints = np.arange(n)[:, None] * r + a[None, :]
+        self.exponent_sw = _POW2[r] + 0.5 - r
 
 
 def solve_hermite(
@@ -107,27 +114,45 @@ def solve_hermite(
         (n + 1, r, m) every node derivative, pinned or optimal; their cost per
         segment and axis is :func:`segment_costs`.
 
-    The caller checks well-posedness first (:func:`offboard.planner.spec.check_well_posed`);
-    then ``K_ff`` is positive definite.
+    Raises:
+        numpy.linalg.LinAlgError: ``K_ff`` is not positive definite, i.e. the pins
+            do not determine the optimum (the caller checks well-posedness first,
+            :func:`offboard.planner.spec.check_well_posed`).
     """
-    st = structure or HermiteStructure(mask)
+    return _solve(durations_s, values, structure or HermiteStructure(mask))[1]
+
+
+def _solve(durations_s: np.ndarray, values: np.ndarray, st: HermiteStructure) -> tuple[np.ndarray, np.ndarray]:
+    """(coefficients (n, 2r, m), nodes (n + 1, r, m)); the hot path of the closed form."""
     r = st.r
     m = values.shape[2]
     x = values.reshape(-1, m)
+    T = durations_s[:, None]
     if st.n_free == 0:
-        nodes = values
+        full = x
     else:
-        # Segment cost T^(1-2r) (s d)^T H0 (s d) = (s~ d)^T H0 (s~ d), s~ = s T^(1/2 - r).
-        st_ = _scales(durations_s, r) * (durations_s ** (0.5 - r))[:, None]
-        M = (hermite_cost_matrix(r) * (st_[:, :, None] * st_[:, None, :])).ravel()
-        K_ff = np.bincount(st.idx_ff, M[st.sel_ff], st.n_free * st.n_free).reshape(st.n_free, st.n_free)
-        K_fp = np.bincount(st.idx_fp, M[st.sel_fp], st.n_free * st.n_fixed).reshape(st.n_free, st.n_fixed)
+        # Segment cost T^(1-2r) (s d)^T H0 (s d) = (s~ d)^T H0 (s~ d), s~_k = T^(k + 1/2 - r).
+        sw = T ** st.exponent_sw
+        M = (hermite_cost_matrix(r) * (sw[:, :, None] * sw[:, None, :])).ravel()
+        K_ff = np.bincount(st.idx_ff, M[st.sel_ff], st.size_ff).reshape(st.n_free, st.n_free)
+        K_fp = np.bincount(st.idx_fp, M[st.sel_fp], st.size_fp).reshape(st.n_free, st.n_fixed)
         x_fixed = x[st.fixed]
+        # K_ff is symmetric positive definite (well-posed problem): Cholesky, LAPACK dposv.
+        _, x_free, info = _dposv(K_ff, K_fp @ -x_fixed, overwrite_a=True, overwrite_b=True)
+        if info != 0:
+            raise np.linalg.LinAlgError("K_ff is not positive definite: the pins leave the optimum undetermined")
         full = np.empty_like(x)
         full[st.fixed] = x_fixed
-        full[st.free] = np.linalg.solve(K_ff, -K_fp @ x_fixed)
-        nodes = full.reshape(values.shape)
-    return nodes
+        full[st.free] = x_free
+    e = full[st.endpoints] * (T ** _POW2[r])[:, :, None]
+    return hermite_matrix_inverse(r) @ e, full.reshape(values.shape)
+
+
+def solve_hermite_coefficients(
+    durations_s: np.ndarray, values: np.ndarray, structure: HermiteStructure
+) -> np.ndarray:
+    """(n, 2r, m) monomial coefficients in tau of the optimal chain (see :func:`solve_hermite`)."""
+    return _solve(durations_s, values, structure)[0]
 
 
 def segment_costs(durations_s: np.ndarray, nodes: np.ndarray) -> np.ndarray:
