@@ -20,6 +20,10 @@ The model, with the paper's equation numbers (``paper/`` of the project):
   of Faessler, Franchi, Scaramuzza (RA-L 2018) in the per-rotor form of RotorPy
   (Folk et al. 2023), whose AscTec Hummingbird coefficients are the defaults. Body
   (parasitic) drag: ``-c_D |v_body| v_body`` per body axis (quadratic; RotorPy).
+  Both are evaluated once per step from the state at its start and held (in the
+  world frame for the force, the body frame for the torque) over the RK4 stages:
+  first order in the step for these small, slowly varying terms (relative error about
+  dt / tau_drag, below 1e-2 at 1 kHz), for a fourfold saving in their cost.
 * Ground effect (§VIII-C, refs [22, 23]): Cheeseman and Bennett (1955),
   ``T_IGE / T_OGE = 1 / (1 - (R_rotor / (4 z))^2)``, per rotor, with z the height of
   its hub over the surface below it (floor or a perch platform), clipped at
@@ -50,8 +54,12 @@ The model, with the paper's equation numbers (``paper/`` of the project):
 Everything here is pure and deterministic: no clock, no I/O; randomness (optional
 force/torque disturbances) comes from a generator seeded by ``PhysicsOptions.seed``.
 
-The hot loop uses plain Python floats: for 3-vectors and quaternions that is several
-times faster than numpy in CPython (see :mod:`sitl_stub.bench_physics`).
+The hot loop uses plain Python floats: for 3-vectors and quaternions that is about ten
+times faster than numpy in CPython (measured in :mod:`sitl_stub.bench_physics`).
+
+Commands that vary within a step: :meth:`Quadrotor.step` also takes a function of
+time, sampled at the RK4 stage times, so a smooth open-loop input (e.g. the flatness
+map's rotor speeds) is integrated to RK4 accuracy; an array is held (zero-order hold).
 """
 
 from __future__ import annotations
@@ -271,7 +279,9 @@ class Allocator:
        top), then lower thrust only to remove what remains above the top;
     4. clip to the limits.
 
-    So roll/pitch authority is kept first, then thrust, then yaw.
+    So roll/pitch authority is kept first, then thrust, then yaw. A wrench that the
+    rotors can make exactly is returned exactly (PX4, mixing yaw last, may lower the
+    thrust in some such cases; here nothing gives unless it must).
     """
 
     def __init__(self, vehicle: VehicleParams, yaw_headroom: float = 0.15) -> None:
@@ -325,6 +335,10 @@ class Allocator:
         u1 = float(thrust_n)
         w_max = self._w_max if rotor_speed_max_rad_s is None else float(rotor_speed_max_rad_s)
         lo, hi = self._w_min**2, w_max**2
+        # Fast path: the whole wrench is reachable, so nothing needs to give.
+        sp = [u1 * t + u2 * r + u3 * p + u4 * y for t, r, p, y in zip(c_t, c_r, c_p, c_y)]
+        if lo <= min(sp) and max(sp) <= hi:
+            return np.array([math.sqrt(a) for a in sp])
         sp = [u1 * t + u2 * r + u3 * p for t, r, p in zip(c_t, c_r, c_p)]
         sp = self._desaturate(sp, c_t, lo, hi)
         sp = self._desaturate(sp, c_r, lo, hi)
@@ -378,8 +392,34 @@ def _drag(s, w, Pd):
         axx1, axx2, axx3, axx4, ayy1, ayy2, ayy3, ayy4, axy1, axy2, axy3, axy4,
         kd, kz, cdx, cdy, cdz, rotor_drag, body_drag,
     ) = Pd
-    vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = s[3:13]
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = _rotmat(qw, qx, qy, qz)
+    vx = s[3]
+    vy = s[4]
+    vz = s[5]
+    qw = s[6]
+    qx = s[7]
+    qy = s[8]
+    qz = s[9]
+    wx = s[10]
+    wy = s[11]
+    wz = s[12]
+    xx = qx * qx
+    yy = qy * qy
+    zz = qz * qz
+    xy = qx * qy
+    xz = qx * qz
+    yz = qy * qz
+    qwx = qw * qx
+    qwy = qw * qy
+    qwz = qw * qz
+    r00 = 1.0 - 2.0 * (yy + zz)
+    r01 = 2.0 * (xy - qwz)
+    r02 = 2.0 * (xz + qwy)
+    r10 = 2.0 * (xy + qwz)
+    r11 = 1.0 - 2.0 * (xx + zz)
+    r12 = 2.0 * (yz - qwx)
+    r20 = 2.0 * (xz - qwy)
+    r21 = 2.0 * (yz + qwx)
+    r22 = 1.0 - 2.0 * (xx + yy)
     vbx = r00 * vx + r10 * vy + r20 * vz
     vby = r01 * vx + r11 * vy + r21 * vz
     vbz = r02 * vx + r12 * vy + r22 * vz
@@ -629,7 +669,6 @@ class Quadrotor:
         self.world = world
         self.options = options if options is not None else PhysicsOptions()
         self.allocator = Allocator(vehicle, self.options.yaw_headroom)
-        self._rng = np.random.default_rng(self.options.seed)
         if initial_state is None:
             initial_state = self.rest_state(0.0, 0.0)
         self.reset(initial_state)
@@ -673,7 +712,9 @@ class Quadrotor:
         self._soc = o.battery_initial_remaining
         self._w_max_eff = self.vehicle.rotor_speed_max_rad_s
         self._lag_cache = (None, 0.0, 0.0)
+        self._u_last: tuple = (None, None, None)  # (rotor speeds, kfs, rotor terms) at the last step end
         self._ocv_segment = (1.0, 0.0, 0.0, 0.0)  # empty: recomputed on first use
+        self._rng = np.random.default_rng(o.seed)  # a reset replays the same disturbances
         self._noise: np.ndarray | None = None
         self._noise_i = 0
         self._rebuild()
@@ -710,7 +751,8 @@ class Quadrotor:
             for _ in range(n):
                 self._substep(h, fn, None)
         else:
-            c = np.asarray(rotor_speed_cmd_rad_s, dtype=float).reshape(-1).tolist()
+            cmd = rotor_speed_cmd_rad_s
+            c = cmd.tolist() if type(cmd) is np.ndarray and cmd.ndim == 1 else np.asarray(cmd, dtype=float).reshape(-1).tolist()
             if len(c) != 4:
                 raise ValueError(f"step: expected 4 rotor speeds, got {len(c)}")
             for _ in range(n):
@@ -846,6 +888,7 @@ class Quadrotor:
         self._hubs = [(float(r.position_flu_m[0]) - cx, float(r.position_flu_m[1]) - cy, float(r.position_flu_m[2]) - cz) for r in veh.rotors]
         kf = veh.k_f
         self._kfs_const = (kf, kf, kf, kf)
+        self._u_last = (None, None, None)  # rotor terms cached across steps depend on the arms
         self._lag_on = bool(o.motor_lag) and veh.motor_time_constant_s > 0.0
         self._p_coef = veh.k_m / o.propulsion_efficiency
         # ground effect: skip when every hub is this far above the highest surface
@@ -869,10 +912,6 @@ class Quadrotor:
         if self._pend_state is not None:
             self._pend_state[3:6] = [0.0, 0.0, 0.0]
 
-    def _clip(self, c) -> list[float]:
-        lo, hi = self.vehicle.rotor_speed_min_rad_s, self._w_max_eff
-        return [0.0 if x <= 0.0 else (lo if x < lo else (hi if x > hi else x)) for x in c]
-
     def _thrust_coefficients(self, s) -> tuple[float, float, float, float]:
         """k_f times the Cheeseman-Bennett ratio for each rotor (held over a step).
 
@@ -885,25 +924,31 @@ class Quadrotor:
         o = self.options
         kf = self.vehicle.k_f
         qw, qx, qy, qz = s[6], s[7], s[8], s[9]
-        r = _rotmat(qw, qx, qy, qz)
-        px, py = s[0], s[1]
         rr = o.rotor_radius_m
         h_min = o.ground_effect_min_height_ratio * rr
+        q4 = 0.25 * rr
         world = self.world
-        simple = not world.surfaces
-        floor = world.floor_height_m
+        # third row of R: hub heights need only it over a floor-only world
+        r20 = 2.0 * (qx * qz - qw * qy)
+        r21 = 2.0 * (qy * qz + qw * qx)
+        r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+        if not world.surfaces:
+            floor = world.floor_height_m
+            out = []
+            for hx, hy, hz in self._hubs:
+                h = pz + r20 * hx + r21 * hy + r22 * hz - floor
+                a = q4 / (h if h > h_min else h_min)
+                out.append(kf / (1.0 - a * a))
+            return tuple(out)
+        r = _rotmat(qw, qx, qy, qz)
+        px, py = s[0], s[1]
         out = []
         for hx, hy, hz in self._hubs:
-            z = pz + r[6] * hx + r[7] * hy + r[8] * hz
-            if simple:
-                h = z - floor
-            else:
-                x = px + r[0] * hx + r[1] * hy + r[2] * hz
-                y = py + r[3] * hx + r[4] * hy + r[5] * hz
-                h = z - world.support_height(x, y, z)
-            if h < h_min:
-                h = h_min
-            a = rr / (4.0 * h)
+            z = pz + r20 * hx + r21 * hy + r22 * hz
+            x = px + r[0] * hx + r[1] * hy + r[2] * hz
+            y = py + r[3] * hx + r[4] * hy + r[5] * hz
+            h = z - world.support_height(x, y, z)
+            a = q4 / (h if h > h_min else h_min)
             out.append(kf / (1.0 - a * a))
         return tuple(out)
 
@@ -1005,7 +1050,12 @@ class Quadrotor:
         P = self._P
         Pr = self._Pr
         ub = _rotor_terms(wb, kfs, Pr)
-        ua = ub if wa is wb else _rotor_terms(wa, kfs, Pr)
+        if wa is wb:
+            ua = ub
+        elif wa is self._u_last[0] and kfs is self._u_last[1]:
+            ua = self._u_last[2]  # the end of the previous step
+        else:
+            ua = _rotor_terms(wa, kfs, Pr)
         uc = ub if wc is wb else _rotor_terms(wc, kfs, Pr)
         if pend is not None:
             s1 = _rk4(s0 + self._pend_state, h, ua, ub, uc, ext, P, pend)
@@ -1021,7 +1071,8 @@ class Quadrotor:
         self._s = s1
         if pend is not None:
             self._project_pendulum()
-        self._w = list(wc)
+        self._w = wc
+        self._u_last = (wc, kfs, uc)
         t0 = self._t
         self._t = t0 + h
         self._contact(s0, t0, h, kfs, wc, ext)
