@@ -16,9 +16,11 @@ import argparse
 import json
 import math
 import sys
+from dataclasses import replace
+
+import numpy as np
 
 from offboard.config import ConfigError, load_vehicle
-from offboard.types import VehicleState
 
 __all__ = ["main", "build_parser", "build_simulation"]
 
@@ -50,11 +52,15 @@ def build_parser() -> argparse.ArgumentParser:
     ports.add_argument("--system-id", type=int, default=None, help="MAVLink system id of instance 0 (default from config)")
     ports.add_argument("--signing-key-file", default=None, help="MAVLink 2 signing key (64 hex digits); default: none")
     ports.add_argument("--print-ports", action="store_true", help="print the bound ports as one JSON line on stdout")
+    ports.add_argument("--print-stats", action="store_true", help="at exit, print run statistics as one JSON line on stdout")
     z = ap.add_argument_group("Zenoh mocap")
     z.add_argument("--no-mocap", action="store_true", help="do not publish mocap poses on Zenoh")
     z.add_argument("--zenoh-config", default="default", help="Zenoh config (name in configs/zenoh/ or path)")
     z.add_argument("--key-prefix", default=None, help="Zenoh key prefix (default from the Zenoh config)")
-    z.add_argument("--mocap-config", default=None, help="mocap options (rate, latency, noise) file, if any")
+    z.add_argument("--zenoh-listen", action="append", default=None, metavar="ENDPOINT",
+                   help="Zenoh endpoint to listen on, e.g. tcp/127.0.0.1:7447 (repeatable; default from the Zenoh config)")
+    z.add_argument("--mocap-config", default=None, help="mocap options (rate, latency, noise...): name in configs/mocap/ or path")
+    z.add_argument("--vehicle-name", default=None, help="name in the Zenoh keys (default: the vehicle config's name; instance i > 0 gets _i)")
     return ap
 
 
@@ -62,8 +68,7 @@ def build_simulation(args: argparse.Namespace):
     """Everything :func:`main` runs, from parsed arguments: ``(Simulation, info dict)``."""
     from sitl_stub import sim as simmod  # noqa: PLC0415  (keeps --help fast)
     from sitl_stub.mavlink_io import load_signing_key  # noqa: PLC0415
-    from sitl_stub.physics import PhysicsOptions, Quadrotor  # noqa: PLC0415
-    from sitl_stub.world import World  # noqa: PLC0415
+    from sitl_stub.physics import Quadrotor  # noqa: PLC0415
 
     if args.vehicles < 1:
         raise ConfigError("--vehicles must be >= 1")
@@ -81,23 +86,40 @@ def build_simulation(args: argparse.Namespace):
         args.bind_host,
         args.remote_host,
     )
-    world, initial_states = _world_and_states(args, vehicle)
-    mocap_factory = None if args.no_mocap else _mocap_factory(args, vehicle)
+    world, physics, start = _world_and_start(args)
     vehicles = []
+    session = None
     try:
+        make_mocap = None
+        if not args.no_mocap:
+            make_mocap, session = simmod.mocap_factory(
+                args.zenoh_config,
+                args.key_prefix,
+                args.mocap_config,
+                args.vehicle_name or vehicle.name,
+                args.seed,
+                args.zenoh_listen,
+            )
         for i in range(args.vehicles):
-            options = PhysicsOptions(seed=args.seed + 1000 * i)
-            quad = Quadrotor(vehicle, world, options, initial_states[i] if initial_states else None)
-            if initial_states is None:
-                quad.reset(quad.rest_state(args.spacing * i, 0.0))
-            mocap, latency = (None, 0.0) if mocap_factory is None else mocap_factory(i)
+            options = replace(physics, seed=physics.seed + args.seed + 1000 * i)
+            quad = Quadrotor(vehicle, world, options)
+            x, y, z, yaw = start
+            s0 = quad.rest_state(x + args.spacing * i, y, yaw)
+            if z is not None and z > s0.position_enu_m[2] + 1e-9:
+                s0 = replace(s0, position_enu_m=np.array([s0.position_enu_m[0], s0.position_enu_m[1], z]))
+            quad.reset(s0)
+            mocap = None if make_mocap is None else make_mocap(i)
             sysid = None if args.system_id is None else args.system_id + i
-            vehicles.append(simmod.build_vehicle(i, vehicle, config, ports, quad, mocap, latency, key, sysid))
+            vehicles.append(simmod.build_vehicle(i, vehicle, config, ports, quad, mocap, key, sysid))
     except OSError as e:
         for v in vehicles:
             v.close()
+        if session is not None:
+            session.close()
         raise ConfigError(f"cannot bind the MAVLink ports: {e}") from None
     simulation = simmod.Simulation(vehicles, config.sim, lockstep=args.lockstep, speed=args.speed)
+    if session is not None:
+        simulation.resources.append(session)
     info = {
         "vehicles": [
             {
@@ -116,25 +138,18 @@ def build_simulation(args: argparse.Namespace):
     return simulation, info
 
 
-def _world_and_states(args, vehicle) -> tuple[object, list[VehicleState] | None]:
+def _world_and_start(args):
+    """World, physics options and start ``(x, y, z or None, yaw)`` of instance 0 (scenario or defaults)."""
+    from sitl_stub.physics import PhysicsOptions  # noqa: PLC0415
     from sitl_stub.world import World  # noqa: PLC0415
 
     if args.scenario is None:
-        return World(), None
-    from sitl_stub import scenario as scen  # noqa: PLC0415
+        return World(), PhysicsOptions(), (0.0, 0.0, None, 0.0)
+    from sitl_stub.scenario import load_scenario  # noqa: PLC0415
 
-    s = scen.load_scenario(args.scenario)
-    world = s.world
-    states = list(getattr(s, "initial_states", None) or [])
-    if states and len(states) < args.vehicles:
-        raise ConfigError(f"scenario {args.scenario!r} has {len(states)} initial states for {args.vehicles} vehicles")
-    return world, (states or None)
-
-
-def _mocap_factory(args, vehicle):
-    from sitl_stub import sim as simmod  # noqa: PLC0415
-
-    return simmod.mocap_factory(args.zenoh_config, args.key_prefix, args.mocap_config, vehicle, args.seed)
+    sc = load_scenario(args.scenario)
+    p = sc.initial_position_enu_m
+    return sc.world, sc.physics, (float(p[0]), float(p[1]), float(p[2]), float(sc.initial_yaw_rad))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -152,6 +167,8 @@ def main(argv: list[str] | None = None) -> int:
         simulation.run(args.duration)
     finally:
         simulation.close()
+    if args.print_stats:
+        print(json.dumps(simulation.stats()), flush=True)
     return 0
 
 

@@ -195,7 +195,9 @@ class MessageScheduler:
             self._interval_s[name] = 1.0 / hz if hz > 0 else None
         else:
             self._interval_s[name] = interval_us * 1e-6
-        self._next_s[name] = t_s
+        iv = self._interval_s[name]
+        # align to the interval's grid of simulated time, so a 10 ms stream falls on every 10 ms tick
+        self._next_s[name] = t_s if iv is None else math.ceil(t_s / iv - 1e-6) * iv
 
     def due(self, t_s: float) -> list[str]:
         """Names whose next send time has come; each is rescheduled one interval later."""
@@ -204,11 +206,11 @@ class MessageScheduler:
             if iv is None:
                 continue
             nxt = self._next_s.get(name, t_s)
-            if t_s + 1e-9 >= nxt:
+            if t_s + 1e-6 >= nxt:
                 out.append(name)
                 # keep the phase, but never queue a burst after a pause
                 nxt += iv
-                self._next_s[name] = nxt if nxt > t_s else t_s + iv
+                self._next_s[name] = nxt if nxt > t_s + 1e-6 else math.ceil(t_s / iv + 1e-6) * iv
         return out
 
 

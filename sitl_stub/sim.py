@@ -1,11 +1,12 @@
 """The simulation loop: physics + PX4-like autopilot + MAVLink links + mocap, for N vehicles.
 
-Time base: simulated time ``t_s`` advances by fixed physics steps ``physics_dt_s``,
-grouped into **ticks** of ``1 / mocap_rate_hz`` (one mocap pose per vehicle per
-tick). At every tick the loop (1) publishes each vehicle's mocap pose captured
-at the tick time, (2) handles the MAVLink messages that arrived and sends the
-telemetry that is due (``time_boot_ms`` = simulated time), (3) waits or paces as
-the mode says, (4) runs the physics steps up to the next tick, each with the
+Time base: simulated time ``t_s`` advances by fixed physics steps of
+``physics_dt_s``. At every step the loop (1) hands each vehicle's true pose to
+its mocap publisher (:class:`sitl_stub.mocap.MocapPublisher`, which captures at
+its own rate, adds latency and faults, and says which captures it published),
+(2) handles the MAVLink messages that arrived and sends the telemetry that is
+due (``time_boot_ms`` = simulated time, rounded to the ms), (3) waits or paces
+as the mode says, (4) runs one physics step for each vehicle with the
 autopilot's demand and the inner loop's wrench.
 
 Real-time mode (``--realtime``, default): simulated time follows the wall
@@ -13,24 +14,26 @@ clock times ``speed``.
 
 Lockstep mode (``--lockstep``), the contract with the app:
 
-* The tick with time ``t_k`` is **answered** by a vehicle when a
-  SET_ATTITUDE_TARGET has arrived for it (on any of its links) whose
-  ``time_boot_ms >= round(1000 * c_k) - 1`` (1 ms of slack for the sender's
-  rounding), where ``c_k`` is the capture time of the
-  pose published at that tick (``t_k`` minus the mocap publisher's nominal
-  latency). An app that stamps each setpoint with the timestamp of the pose it
-  answers, as DESIGN.md's tick does, satisfies it. A MAVLink-only client can
-  instead echo the ``time_boot_ms`` of the ATTITUDE_QUATERNION sent at the tick
-  (telemetry is sent right after the pose is published, stamped ``t_k``).
-* The loop advances past a tick only when every **streaming** vehicle has
-  answered it, or when ``lockstep_answer_timeout_s`` of wall time has passed,
-  which is counted as a *missed deadline* for each vehicle still silent.
+* A **sync point** of a vehicle is a step at which its mocap publisher published
+  a pose; its capture time ``c`` is the newest published capture time (``t_s``
+  of the pose). Without mocap (``--no-mocap``) every ``1 / mocap_rate_hz`` of
+  simulated time is a sync point with ``c`` = that time.
+* A sync point is **answered** once a SET_ATTITUDE_TARGET has arrived for the
+  vehicle (on any of its links) with ``time_boot_ms >= round(1000 c) - 1``
+  (1 ms of slack for the sender's rounding). The app answers by stamping each
+  setpoint with the timestamp of the pose it answers (DESIGN.md's tick). A
+  MAVLink-only client can echo the ``time_boot_ms`` of the ATTITUDE_QUATERNION
+  sent at the sync point (telemetry is sent right after the pose is published).
+* The loop runs the physics step after a sync point only once every
+  **streaming** vehicle has answered it, or when ``lockstep_answer_timeout_s`` of
+  wall time has passed, which counts as a *missed deadline* for each vehicle
+  still silent. A lost capture (dropout) is no sync point: nothing waits for it.
 * A vehicle is streaming while it received a SET_ATTITUDE_TARGET within the last
   ``lockstep_stream_window_s`` of wall time. When no vehicle streams (before
   offboard starts, after the app stops) the loop does not wait for answers and
   advances at ``speed`` times real time, so it never hangs.
-* Everything simulated is seeded (``--seed``: physics disturbances and mocap
-  noise); given the same messages at the same ticks, a run is repeated exactly.
+* Everything simulated is seeded (``--seed``: physics disturbances, mocap noise and
+  faults); given the same messages at the same sync points, a run repeats exactly.
 """
 
 from __future__ import annotations
@@ -97,7 +100,7 @@ class SimParams:
 
     Attributes:
         physics_dt_s: physics and inner-loop step, s.
-        mocap_rate_hz: ticks per simulated second (one mocap pose per tick), Hz.
+        mocap_rate_hz: lockstep sync points per simulated second without mocap (``--no-mocap``), Hz.
         lockstep_answer_timeout_s: wall time to wait for a tick's answer, s.
         lockstep_stream_window_s: a vehicle streams while its last setpoint is younger (wall), s.
         status_interval_s: period of the live status line (wall), s.
@@ -108,14 +111,6 @@ class SimParams:
     lockstep_answer_timeout_s: float = 0.05
     lockstep_stream_window_s: float = 0.5
     status_interval_s: float = 0.25
-
-    @property
-    def steps_per_tick(self) -> int:
-        return max(1, round(1.0 / (self.mocap_rate_hz * self.physics_dt_s)))
-
-    @property
-    def tick_s(self) -> float:
-        return self.steps_per_tick * self.physics_dt_s
 
 
 @dataclass(frozen=True)
@@ -203,7 +198,7 @@ def load_sitl_config(name_or_path: str | Path = "default") -> SitlConfig:
 class MocapSink(Protocol):
     """What the loop asks of a mocap publisher (``sitl_stub.mocap.MocapPublisher``)."""
 
-    def on_tick(self, t_s: float, true_pose: Pose) -> None: ...
+    def on_tick(self, t_s: float, true_pose: Pose) -> list[float]: ...
 
 
 @dataclass
@@ -223,7 +218,6 @@ class VehicleSim:
         links: the MAVLink links (onboard first).
         rates_hz: default telemetry rates.
         mocap: the pose publisher, or ``None``.
-        mocap_latency_s: the publisher's nominal latency (for the lockstep contract), s.
     """
 
     def __init__(
@@ -237,7 +231,6 @@ class VehicleSim:
         links: list[UdpLink],
         rates_hz: dict,
         mocap: MocapSink | None = None,
-        mocap_latency_s: float = 0.0,
     ) -> None:
         self.index = index
         self.vehicle = vehicle
@@ -247,7 +240,6 @@ class VehicleSim:
         self.thrust_model = thrust_model
         self.links = [_LinkState(link, MessageScheduler(rates_hz)) for link in links]
         self.mocap = mocap
-        self.mocap_latency_s = mocap_latency_s
         self.last_setpoint_wall_s: float | None = None
         self.last_setpoint_ms: int = -1
         self.missed_deadlines = 0
@@ -368,11 +360,13 @@ class VehicleSim:
 
     # control and physics ----------------------------------------------------------------
 
-    def publish_mocap(self, t_s: float) -> None:
+    def publish_mocap(self, t_s: float) -> float | None:
+        """Hand the true pose to the mocap publisher; the newest capture time it published, if any."""
         if self.mocap is None:
-            return
+            return None
         s = self.quad.state
-        self.mocap.on_tick(t_s, Pose(t_s, s.position_enu_m.copy(), s.attitude_q_enu_flu.copy()))
+        published = self.mocap.on_tick(t_s, Pose(t_s, s.position_enu_m, s.attitude_q_enu_flu))
+        return max(published) if published else None
 
     def step(self, dt_s: float) -> None:
         """One physics step: autopilot demand -> inner-loop wrench -> physics."""
@@ -421,13 +415,21 @@ class Simulation:
         self.lockstep = lockstep
         self.speed = speed
         self.t_s = float(vehicles[0].quad.state.t_s) if vehicles else 0.0
-        self.ticks = 0
+        self.steps = 0
         self.stopped = False
         self._status_next = 0.0
         self._rtf_wall0 = time.monotonic()
         self._rtf_t0 = self.t_s
+        self._pace: tuple[float, float] | None = None
         self.rtf = 0.0
         self.status_stream = sys.stderr if sys.stderr.isatty() else None
+        self._sync_every = max(1, round(1.0 / (sim.mocap_rate_hz * sim.physics_dt_s)))
+        self._fds = [ls.link.fileno() for v in vehicles for ls in v.links]
+        self.resources: list = []  # closed by close() (e.g. the shared Zenoh session)
+
+    @property
+    def missed_deadlines(self) -> int:
+        return sum(v.missed_deadlines for v in self.vehicles)
 
     def stop(self, *_args) -> None:
         self.stopped = True
@@ -436,14 +438,11 @@ class Simulation:
         signal.signal(signal.SIGINT, self.stop)
         signal.signal(signal.SIGTERM, self.stop)
 
-    def _fds(self) -> list[int]:
-        return [ls.link.fileno() for v in self.vehicles for ls in v.links]
-
     def _wait_io(self, timeout_s: float) -> None:
         if timeout_s <= 0:
             return
         try:
-            select.select(self._fds(), [], [], timeout_s)
+            select.select(self._fds, [], [], timeout_s)
         except (InterruptedError, ValueError):
             pass
 
@@ -451,77 +450,88 @@ class Simulation:
         for v in self.vehicles:
             v.poll(self.t_s, wall_s)
 
-    def tick(self) -> None:
-        """One tick: mocap, messages, telemetry, wait/pace, physics up to the next tick."""
+    def step(self) -> None:
+        """One physics step: mocap, messages, telemetry, wait or pace, physics."""
         t = self.t_s
+        sync: list[tuple[VehicleSim, int]] = []
+        clock_sync = self.steps % self._sync_every == 0
         for v in self.vehicles:
-            v.publish_mocap(t)
+            c = v.publish_mocap(t)
+            if c is None and v.mocap is None and clock_sync:
+                c = t
+            if c is not None:
+                sync.append((v, time_boot_ms(c) - 1))
         now = time.monotonic()
         self._poll_all(now)
         for v in self.vehicles:
             v.send_telemetry(t)
-        if self.lockstep:
-            self._lockstep_wait(t)
-        else:
-            self._realtime_wait(t)
+        if self.lockstep and sync:
+            self._lockstep_wait(t, sync)
+        elif not self.lockstep or not self._engaged(now):
+            self._pace_to(t)
         dt = self.sim.physics_dt_s
-        for _ in range(self.sim.steps_per_tick):
-            for v in self.vehicles:
-                v.step(dt)
-        self.ticks += 1
-        self.t_s = float(self.vehicles[0].quad.state.t_s) if self.vehicles else t + self.sim.tick_s
-        self._status()
+        for v in self.vehicles:
+            v.step(dt)
+        self.steps += 1
+        self.t_s = float(self.vehicles[0].quad.state.t_s)
+        if self.steps % 16 == 0:
+            self._status()
 
-    def _realtime_wait(self, t: float) -> None:
-        # simulated time t is due at wall time wall0 + (t - t0) / speed
-        if not hasattr(self, "_pace_wall0"):
-            self._pace_wall0, self._pace_t0 = time.monotonic(), t
-        target = self._pace_wall0 + (t - self._pace_t0) / self.speed
-        while not self.stopped:
-            now = time.monotonic()
-            if now >= target:
-                if now - target > 0.5:  # fell far behind (debugger, overload): re-anchor
-                    self._pace_wall0, self._pace_t0 = now, t
-                break
-            self._wait_io(target - now)
-            self._poll_all(time.monotonic())
-
-    def _lockstep_wait(self, t: float) -> None:
+    def _engaged(self, wall_s: float) -> bool:
         window = self.sim.lockstep_stream_window_s
+        return any(v.streaming(wall_s, window) for v in self.vehicles)
+
+    def _pace_to(self, t: float) -> None:
+        """Hold simulated time ``t`` until wall time ``wall0 + (t - t0) / speed``."""
         now = time.monotonic()
-        streaming = [v for v in self.vehicles if v.streaming(now, window)]
-        if not streaming:
-            self._realtime_wait(t)
+        if self._pace is None:
+            self._pace = (now, t)
+        wall0, t0 = self._pace
+        target = wall0 + (t - t0) / self.speed
+        if now - target > 0.5:  # fell far behind (overload, debugger): re-anchor, do not sprint
+            self._pace = (now, t)
             return
-        # engaged: forget the pacing anchor so idle pacing restarts from here later
-        if hasattr(self, "_pace_wall0"):
-            del self._pace_wall0
+        while not self.stopped and target - now > 2e-4:
+            self._wait_io(target - now)
+            now = time.monotonic()
+            self._poll_all(now)
+
+    def _lockstep_wait(self, t: float, sync: list[tuple["VehicleSim", int]]) -> None:
+        now = time.monotonic()
+        window = self.sim.lockstep_stream_window_s
+        pending = [(v, ms) for v, ms in sync if v.streaming(now, window)]
+        if not pending:
+            if not self._engaged(now):
+                self._pace_to(t)
+            return
+        self._pace = None  # idle pacing restarts from here when the stream stops
         deadline = now + self.sim.lockstep_answer_timeout_s
         while not self.stopped:
-            waiting = [v for v in streaming if not v.answered(time_boot_ms(t - v.mocap_latency_s) - 1)]
-            if not waiting:
+            pending = [(v, ms) for v, ms in pending if not v.answered(ms)]
+            if not pending:
                 return
             now = time.monotonic()
             if now >= deadline:
-                for v in waiting:
+                for v, _ in pending:
                     v.missed_deadlines += 1
                 return
             self._wait_io(deadline - now)
             self._poll_all(time.monotonic())
 
     def run(self, duration_s: float | None = None) -> None:
-        """Tick until stopped (signal, :meth:`stop`) or ``duration_s`` of simulated time."""
+        """Step until stopped (signal, :meth:`stop`) or ``duration_s`` of simulated time."""
         t_end = None if duration_s is None else self.t_s + duration_s
         self._rtf_wall0, self._rtf_t0 = time.monotonic(), self.t_s
         while not self.stopped and (t_end is None or self.t_s < t_end - 1e-9):
-            self.tick()
+            self.step()
+        self._status(force=True)
         if self.status_stream is not None:
             self.status_stream.write("\n")
             self.status_stream.flush()
 
-    def _status(self) -> None:
+    def _status(self, force: bool = False) -> None:
         now = time.monotonic()
-        if now < self._status_next:
+        if now < self._status_next and not force:
             return
         self._status_next = now + self.sim.status_interval_s
         elapsed = now - self._rtf_wall0
@@ -530,6 +540,8 @@ class Simulation:
         if self.status_stream is None:
             return
         parts = [f"t={self.t_s:8.2f}s RTF={self.rtf:5.2f}x"]
+        if self.lockstep:
+            parts.append(f"missed={self.missed_deadlines}")
         for v in self.vehicles[:4]:
             ap = v.autopilot
             p = v.quad.state.position_enu_m
@@ -542,9 +554,27 @@ class Simulation:
         self.status_stream.write("\r" + "  ".join(parts) + "\x1b[K")
         self.status_stream.flush()
 
+    def stats(self) -> dict:
+        """Run statistics: simulated and wall time, overall real-time factor, missed deadlines."""
+        wall = time.monotonic() - self._rtf_wall0
+        sim_time = self.t_s - self._rtf_t0
+        return {
+            "sim_time_s": sim_time,
+            "wall_s": wall,
+            "rtf": sim_time / wall if wall > 0 else None,
+            "steps": self.steps,
+            "physics_dt_s": self.sim.physics_dt_s,
+            "lockstep": self.lockstep,
+            "missed_deadlines": self.missed_deadlines,
+            "setpoints_received": sum(v.setpoints_received for v in self.vehicles),
+        }
+
     def close(self) -> None:
         for v in self.vehicles:
             v.close()
+        for r in self.resources:
+            r.close()
+        self.resources.clear()
 
 
 def build_vehicle(
@@ -554,7 +584,6 @@ def build_vehicle(
     ports: PortPlan,
     quad,
     mocap: MocapSink | None = None,
-    mocap_latency_s: float = 0.0,
     signing_key: bytes | None = None,
     system_id: int | None = None,
 ) -> VehicleSim:
@@ -571,13 +600,41 @@ def build_vehicle(
     links = [UdpLink("onboard", p.onboard_local, p.onboard_remote, sysid, 1, p.bind_host, p.remote_host, signing_key)]
     if ports.gcs_local >= 0:
         links.append(UdpLink("gcs", p.gcs_local, p.gcs_remote, sysid, 1, p.bind_host, p.remote_host, signing_key))
-    return VehicleSim(index, vehicle, quad, autopilot, inner, thrust_model, links, config.rates_hz, mocap, mocap_latency_s)
+    return VehicleSim(index, vehicle, quad, autopilot, inner, thrust_model, links, config.rates_hz, mocap)
 
 
-def mocap_factory(zenoh_config: str, key_prefix: str | None, mocap_config: str | None, vehicle: VehicleParams, seed: int):
-    """A function ``i -> (publisher, nominal latency s)`` opening one Zenoh session for all vehicles."""
-    import importlib.util  # noqa: PLC0415
+def mocap_factory(
+    zenoh_config: str,
+    key_prefix: str | None,
+    mocap_config: str | None,
+    vehicle_name: str,
+    seed: int,
+    listen_endpoints: list[str] | None = None,
+):
+    """``(factory, session)``: ``factory(i)`` makes instance i's :class:`sitl_stub.mocap.MocapPublisher`.
 
-    if importlib.util.find_spec("sitl_stub.mocap") is None:
-        raise ConfigError("sitl_stub.mocap is not available: run with --no-mocap")
-    raise ConfigError("mocap wiring pending")
+    One Zenoh session (``[sim]`` side of ``configs/zenoh/<zenoh_config>.toml``) serves every
+    vehicle. Instance 0 publishes as ``vehicle_name``, instance i > 0 as ``<vehicle_name>_<i>``.
+    The mocap options come from ``mocap_config`` (``configs/mocap/``) or the defaults; the
+    seed of instance i is ``seed + i``.
+    """
+    from offboard.zenoh_config import load_zenoh_config  # noqa: PLC0415
+    from sitl_stub import mocap as mocap_mod  # noqa: PLC0415
+    from sitl_stub import zenoh_io  # noqa: PLC0415
+
+    zc = load_zenoh_config(zenoh_config, role="sim")
+    if listen_endpoints:
+        zc = replace(zc, listen_endpoints=tuple(listen_endpoints))
+    prefix = key_prefix or zc.key_prefix
+    base = (
+        mocap_mod.load_mocap_options(mocap_config, ros2=zc.ros2, seed=seed)
+        if mocap_config
+        else mocap_mod.MocapOptions(seed=seed, ros2=zc.ros2)
+    )
+    session = zenoh_io.open_session(zc)
+
+    def make(i: int):
+        name = vehicle_name if i == 0 else f"{vehicle_name}_{i}"
+        return mocap_mod.MocapPublisher(session, name, replace(base, seed=base.seed + i), prefix)
+
+    return make, session
