@@ -20,10 +20,10 @@ The model, with the paper's equation numbers (``paper/`` of the project):
   of Faessler, Franchi, Scaramuzza (RA-L 2018) in the per-rotor form of RotorPy
   (Folk et al. 2023), whose AscTec Hummingbird coefficients are the defaults. Body
   (parasitic) drag: ``-c_D |v_body| v_body`` per body axis (quadratic; RotorPy).
-  Both are evaluated once per step from the state at its start and held (in the
-  world frame for the force, the body frame for the torque) over the RK4 stages:
-  first order in the step for these small, slowly varying terms (relative error about
-  dt / tau_drag, below 1e-2 at 1 kHz), for a fourfold saving in their cost.
+  Both are evaluated once per step, at its start, extrapolated to its middle from the
+  previous step's value (Adams-Bashforth, second order) and held over the RK4 stages
+  (force in the world frame, torque in the body frame): a fourfold saving in their
+  cost for these small, slowly varying terms (checked against 10 kHz in the tests).
 * Ground effect (§VIII-C, refs [22, 23]): Cheeseman and Bennett (1955),
   ``T_IGE / T_OGE = 1 / (1 - (R_rotor / (4 z))^2)``, per rotor, with z the height of
   its hub over the surface below it (floor or a perch platform), clipped at
@@ -889,6 +889,7 @@ class Quadrotor:
         kf = veh.k_f
         self._kfs_const = (kf, kf, kf, kf)
         self._u_last = (None, None, None)  # rotor terms cached across steps depend on the arms
+        self._drag_prev = None  # (step, drag) of the previous step, for the extrapolation
         self._lag_on = bool(o.motor_lag) and veh.motor_time_constant_s > 0.0
         self._p_coef = veh.k_m / o.propulsion_efficiency
         # ground effect: skip when every hub is this far above the highest surface
@@ -903,6 +904,7 @@ class Quadrotor:
 
     def _settle(self) -> None:
         """Landed: stop, keep the heading, level the attitude."""
+        self._drag_prev = None
         s = self._s
         qw, qz = s[6], s[9]
         yaw = math.atan2(2.0 * (qw * qz + s[7] * s[8]), 1.0 - 2.0 * (s[8] * s[8] + qz * qz))
@@ -1035,6 +1037,16 @@ class Quadrotor:
         ext = self._ext()
         if self._drag_on:
             d = _drag(s0, wa, self._Pd)
+            prev = self._drag_prev
+            self._drag_prev = (h, d)
+            if prev is not None:
+                # Adams-Bashforth: extrapolate the drag to the middle of the step (2nd order).
+                c = 0.5 * h / prev[0]
+                p = prev[1]
+                d = (
+                    d[0] + c * (d[0] - p[0]), d[1] + c * (d[1] - p[1]), d[2] + c * (d[2] - p[2]),
+                    d[3] + c * (d[3] - p[3]), d[4] + c * (d[4] - p[4]), d[5] + c * (d[5] - p[5]),
+                )
             ext = (ext[0] + d[0], ext[1] + d[1], ext[2] + d[2], ext[3] + d[3], ext[4] + d[4], ext[5] + d[5])
         g = self.vehicle.gravity_m_s2
         if self._landed:

@@ -255,6 +255,56 @@ def test_rotor_and_body_drag_oppose_the_air_velocity():
     assert a / dt == pytest.approx(-drag_n / M, rel=1e-3)
 
 
+def test_rotor_drag_wrench_is_the_sum_over_the_rotors():
+    """GIVEN the quad-x px4_250, tilted, moving and turning, rotors at unequal speeds, rotor drag on
+    WHEN one very short step is taken
+    THEN the linear and angular accelerations are those of eq. (4)-(5) with the per-rotor drag
+    H_i = -w_i diag(k_d, k_d, k_z) (v_body + W x r_i) added at each hub, summed here in numpy."""
+    veh = load_vehicle("px4_250")
+    opts = PhysicsOptions.ideal(rotor_drag=True, rotor_drag_xy_kg_rad=2e-4, rotor_drag_z_kg_rad=5e-4)
+    from offboard.frames import quat_from_euler_zyx
+
+    q = quat_from_euler_zyx(0.2, -0.1, 0.7)
+    v = np.array([3.0, -1.0, 0.5])
+    omega = np.array([0.5, -0.3, 0.8])
+    w = np.array([1200.0, 1300.0, 1250.0, 1150.0])
+    quad = Quadrotor(veh, World(), opts, state([0.0, 0.0, 20.0], v, q, omega))
+    dt = 1e-7
+    quad.step(dt, w)
+    R = quat_to_rotmat(q)
+    vb = R.T @ v
+    K = np.diag([opts.rotor_drag_xy_kg_rad, opts.rotor_drag_xy_kg_rad, opts.rotor_drag_z_kg_rad])
+    force_b = np.zeros(3)
+    torque_b = np.zeros(3)
+    for wi, rotor in zip(w, veh.rotors):
+        r = rotor.position_flu_m
+        H = -wi * K @ (vb + np.cross(omega, r))
+        thrust = np.array([0.0, 0.0, veh.k_f * wi * wi])
+        force_b += thrust + H
+        torque_b += np.cross(r, thrust + H) + np.array([0.0, 0.0, rotor.yaw_moment_sign * veh.k_m * wi * wi])
+    J = veh.inertia_kg_m2
+    acc = R @ force_b / veh.mass_kg - np.array([0.0, 0.0, veh.gravity_m_s2])
+    omega_dot = np.linalg.solve(J, torque_b - np.cross(omega, J @ omega))
+    s = quad.state
+    np.testing.assert_allclose((s.velocity_enu_m_s - v) / dt, acc, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose((s.omega_flu_rad_s - omega) / dt, omega_dot, rtol=1e-5, atol=1e-4)
+
+
+def test_drag_held_over_a_step_converges_with_the_step():
+    """GIVEN rotor and body drag, which the physics evaluates once per step
+    WHEN a fast, turning flight of 2 s is integrated at 1 kHz and at 10 kHz
+    THEN the two end positions agree to 10 um (the extrapolated drag is second order)."""
+    opts = PhysicsOptions.ideal(rotor_drag=True, body_drag=True)
+    ends = []
+    for h in (1e-3, 1e-4):
+        quad = Quadrotor(
+            VEHICLE, World(), dataclasses.replace(opts, max_step_s=h), state([0, 0, 20], [5.0, -2.0, 1.0], omega=[0.3, 0.2, 1.0])
+        )
+        quad.step(2.0, np.full(4, W_HOVER))
+        ends.append(quad.state.position_enu_m)
+    assert np.linalg.norm(ends[0] - ends[1]) < 1e-5
+
+
 def test_battery_sag_lowers_the_top_rotor_speed_as_charge_runs_down():
     """GIVEN two vehicles with the battery model, one full and one at 10 % charge
     WHEN both run their rotors flat out
@@ -506,23 +556,43 @@ def poly_eval(c: np.ndarray, t: np.ndarray, order: int) -> np.ndarray:
     return np.polynomial.polynomial.polyval(t, d)
 
 
-def test_open_loop_flatness_rotor_speeds_track_a_smooth_trajectory_within_1_mm():
-    """GIVEN a rest-to-rest 7th-order trajectory (0, 0, 1) -> (2, 1, 1.5) m with yaw 0 -> 0.5 rad in 3 s
+OPEN_LOOP_SPEC = {
+    "waypoints": [
+        {"t": 0, "position": [0, 0, 1], "velocity": [0, 0, 0], "acceleration": [0, 0, 0], "jerk": [0, 0, 0], "yaw": 0},
+        {"t": 3, "position": [2, 1, 1.5], "velocity": [0, 0, 0], "acceleration": [0, 0, 0], "jerk": [0, 0, 0], "yaw": 0.5},
+    ],
+    "order": 7,
+}
+
+
+def flat_outputs_poly7(ts: np.ndarray) -> FlatOutput:
+    """The rest-to-rest trajectory of OPEN_LOOP_SPEC solved here with numpy (eq. 33)."""
+    T = 3.0
+    coeffs = [rest_to_rest_poly7(a, b, T) for a, b in zip([0.0, 0.0, 1.0], [2.0, 1.0, 1.5])]
+    yaw_c = rest_to_rest_poly7(0.0, 0.5, T)
+    d = [np.stack([poly_eval(c, ts, k) for c in coeffs], axis=1) for k in range(5)]
+    return FlatOutput(ts, *d, poly_eval(yaw_c, ts, 0), poly_eval(yaw_c, ts, 1), poly_eval(yaw_c, ts, 2))
+
+
+def flat_outputs_planner(ts: np.ndarray) -> FlatOutput:
+    """The same trajectory from the project's planner."""
+    from offboard.planner import plan
+
+    return plan(OPEN_LOOP_SPEC).sample(ts)
+
+
+@pytest.mark.parametrize("source", [flat_outputs_planner, flat_outputs_poly7], ids=["planner", "poly7"])
+def test_open_loop_flatness_rotor_speeds_track_a_smooth_trajectory_within_1_mm(source):
+    """GIVEN a rest-to-rest minimum-snap trajectory (0, 0, 1) -> (2, 1, 1.5) m, yaw 0 -> 0.5 rad, in 3 s
+    (from offboard.planner.plan, and independently from a numpy 7th-order solve)
     WHEN the rotor speeds of the flatness map (eq. 9-24, 3) drive the ideal model open loop at 1 kHz,
     sampled at the RK4 stage times, from the exact initial state
     THEN the simulated position stays within 1 mm of the trajectory for the whole 3 s."""
     T, dt = 3.0, 1e-3
-    p0, p1 = np.array([0.0, 0.0, 1.0]), np.array([2.0, 1.0, 1.5])
-    coeffs = [rest_to_rest_poly7(a, b, T) for a, b in zip(p0, p1)]
-    yaw_c = rest_to_rest_poly7(0.0, 0.5, T)
     half = 0.5 * dt
-    n = int(round(T / half))
-    ts = np.arange(n + 1) * half
-    deriv = [np.stack([poly_eval(c, ts, k) for c in coeffs], axis=1) for k in range(5)]
-    flat = FlatOutput(
-        ts, deriv[0], deriv[1], deriv[2], deriv[3], deriv[4],
-        poly_eval(yaw_c, ts, 0), poly_eval(yaw_c, ts, 1), poly_eval(yaw_c, ts, 2),
-    )
+    ts = np.arange(int(round(T / half)) + 1) * half
+    flat = source(ts)
+    ref = np.asarray(flat.position_m)
     rotor = flat_to_state(flat, VEHICLE).rotor_speed_rad_s
     assert np.all(np.isfinite(rotor))
     assert rotor.min() > VEHICLE.rotor_speed_min_rad_s and rotor.max() < VEHICLE.rotor_speed_max_rad_s
@@ -530,11 +600,10 @@ def test_open_loop_flatness_rotor_speeds_track_a_smooth_trajectory_within_1_mm()
     def command(t_s: float) -> np.ndarray:
         return rotor[int(round(t_s / half))]
 
-    quad = Quadrotor(VEHICLE, World(), PhysicsOptions.ideal(), state(p0))
+    quad = Quadrotor(VEHICLE, World(), PhysicsOptions.ideal(), state(ref[0]))
     worst = 0.0
     for i in range(int(round(T / dt))):
         quad.step(dt, command)
-        k = 2 * (i + 1)
-        worst = max(worst, float(np.linalg.norm(quad.state.position_enu_m - deriv[0][k])))
+        worst = max(worst, float(np.linalg.norm(quad.state.position_enu_m - ref[2 * (i + 1)])))
     assert worst < 1e-3
-    np.testing.assert_allclose(quad.state.position_enu_m, p1, atol=1e-3)
+    np.testing.assert_allclose(quad.state.position_enu_m, [2.0, 1.0, 1.5], atol=1e-3)
