@@ -202,3 +202,31 @@ def flat_feedforward(
     d_b1c1 = w3 * b2c1 - w2 * b3c1
     dw3 = (dw2 * b3c2 + w2 * d_b3c2 + ddyaw * b1c1 + dyaw * d_b1c1 - w3 * d_b2c2) / b2c2
     return w1, w2, w3, dw1, dw2, dw3
+
+
+def reference_feedforward(
+    ax: float, ay: float, az: float,
+    jx: float, jy: float, jz: float,
+    sx: float, sy: float, sz: float,
+    cpsi: float, spsi: float, dyaw: float, ddyaw: float, g: float,
+) -> tuple[float, float, float, float, float, float]:  # fmt: skip
+    """:func:`flat_feedforward` on the reference's own axes (:func:`flat_axes`), in one call.
+
+    Returns ``(w1, w2, w3, dw1, dw2, dw3)`` (rad/s, rad/s^2), all zero for a
+    free-fall reference (``r'' = -g a3``), which has no thrust direction.
+    """
+    tz = az + g
+    tn = math.sqrt(ax * ax + ay * ay + tz * tz)
+    if tn < 1e-6:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    b3x, b3y, b3z = ax / tn, ay / tn, tz / tn
+    b1x, b1y, b1z = cpsi * b3z, spsi * b3z, -spsi * b3y - cpsi * b3x
+    n = math.sqrt(b1x * b1x + b1y * b1y + b1z * b1z)
+    if n < 1e-9:
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+    b1x, b1y, b1z = b1x / n, b1y / n, b1z / n
+    return flat_feedforward(
+        b1x, b1y, b1z,
+        b3y * b1z - b3z * b1y, b3z * b1x - b3x * b1z, b3x * b1y - b3y * b1x,
+        b3x, b3y, b3z, cpsi, spsi, tn, jx, jy, jz, sx, sy, sz, dyaw, ddyaw,
+    )  # fmt: skip

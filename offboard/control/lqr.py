@@ -40,6 +40,7 @@ from offboard.control.base import (
     flat_feedforward,
     quat_from_euler_zyx,
     quat_from_rotmat,
+    reference_feedforward,
     wrap_pi,
 )
 from offboard.control.gains import ControllerGains
@@ -200,27 +201,18 @@ class LQRController:
         u1 = (m * (az + g) + du1) / (math.cos(roll) * math.cos(pitch))
         u1 = self._tmin if u1 < self._tmin else self._tmax if u1 > self._tmax else u1
 
-        try:
-            axes = flat_axes(ax, ay, az, cpsi, spsi, g)
-            jx, jy, jz = reference.jerk_m_s3.tolist()
-            sx, sy, sz = reference.snap_m_s4.tolist()
-            ff = flat_feedforward(
-                *axes, cpsi, spsi, jx, jy, jz, sx, sy, sz,
-                float(reference.yaw_rate_rad_s), float(reference.yaw_acceleration_rad_s2),
-            )  # fmt: skip
-        except ZeroDivisionError:
-            ff = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        jx, jy, jz = reference.jerk_m_s3.tolist()
+        sx, sy, sz = reference.snap_m_s4.tolist()
+        ff = reference_feedforward(
+            ax, ay, az, jx, jy, jz, sx, sy, sz, cpsi, spsi,
+            float(reference.yaw_rate_rad_s), float(reference.yaw_acceleration_rad_s2), g,
+        )  # fmt: skip
 
         if est is not None:
             est.update(t_s, vz, 1.0 - 2.0 * (qx * qx + qy * qy), u1)
 
-        return AttitudeThrust(
-            np.array(quat_from_euler_zyx(roll, pitch, yaw)),
-            np.array(ff[:3]),
-            np.array(ff[3:]),
-            u1,
-            self.thrust_model.newtons_to_normalized(u1),
-        )
+        out = np.array((*quat_from_euler_zyx(roll, pitch, yaw), *ff))
+        return AttitudeThrust(out[0:4], out[4:7], out[7:10], u1, self.thrust_model.newtons_to_normalized(u1))
 
 
 class LQRFullStateController:
@@ -275,11 +267,15 @@ class LQRFullStateController:
         cpsi, spsi = math.cos(yaw_d), math.sin(yaw_d)
 
         # Reference flat state: attitude (eq. 9-13), rates and accelerations (eq. 15-23).
-        b1x, b1y, b1z, b2x, b2y, b2z, b3x, b3y, b3z, tn = flat_axes(ax, ay, az, cpsi, spsi, g)
-        rw1, rw2, rw3, dw1, dw2, dw3 = flat_feedforward(
-            b1x, b1y, b1z, b2x, b2y, b2z, b3x, b3y, b3z, cpsi, spsi, tn, jx, jy, jz, sx, sy, sz,
-            float(reference.yaw_rate_rad_s), float(reference.yaw_acceleration_rad_s2),
-        )  # fmt: skip
+        try:
+            b1x, b1y, b1z, b2x, b2y, b2z, b3x, b3y, b3z, tn = flat_axes(ax, ay, az, cpsi, spsi, g)
+            rw1, rw2, rw3, dw1, dw2, dw3 = flat_feedforward(
+                b1x, b1y, b1z, b2x, b2y, b2z, b3x, b3y, b3z, cpsi, spsi, tn, jx, jy, jz, sx, sy, sz,
+                float(reference.yaw_rate_rad_s), float(reference.yaw_acceleration_rad_s2),
+            )  # fmt: skip
+        except ZeroDivisionError:  # free-fall reference: level at the reference yaw, no feed-forward
+            b1x, b1y, b1z, b2x, b2y, b2z, b3x, b3y, b3z = cpsi, spsi, 0.0, -spsi, cpsi, 0.0, 0.0, 0.0, 1.0
+            tn = rw1 = rw2 = rw3 = dw1 = dw2 = dw3 = 0.0
         roll_d = math.atan2(b2z, b3z)
         pitch_d = -math.asin(max(-1.0, min(1.0, b1z)))
         roll, pitch, yaw = euler_zyx_from_quat(qw, qx, qy, qz)
@@ -311,11 +307,7 @@ class LQRFullStateController:
         if est is not None:
             est.update(t_s, vz, 1.0 - 2.0 * (qx * qx + qy * qy), u1)
 
+        out = np.array((*quat_from_rotmat(b1x, b2x, b3x, b1y, b2y, b3y, b1z, b2z, b3z), rw1, rw2, rw3, dw1, dw2, dw3, m1, m2, m3))
         return AttitudeThrust(
-            np.array(quat_from_rotmat(b1x, b2x, b3x, b1y, b2y, b3y, b1z, b2z, b3z)),
-            np.array((rw1, rw2, rw3)),
-            np.array((dw1, dw2, dw3)),
-            u1,
-            self.thrust_model.newtons_to_normalized(u1),
-            np.array((m1, m2, m3)),
+            out[0:4], out[4:7], out[7:10], u1, self.thrust_model.newtons_to_normalized(u1), out[10:13]
         )

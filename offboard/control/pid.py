@@ -31,7 +31,7 @@ import math
 import numpy as np
 
 from offboard.config import VehicleParams
-from offboard.control.base import euler_zyx_from_quat, flat_axes, flat_feedforward, quat_from_euler_zyx, wrap_pi
+from offboard.control.base import euler_zyx_from_quat, quat_from_euler_zyx, reference_feedforward, wrap_pi
 from offboard.control.gains import ControllerGains
 from offboard.control.saturation import limit_tilt_roll_pitch
 from offboard.control.thrust import HoverThrustEstimator, ThrustModel
@@ -144,27 +144,18 @@ class PIDController:
         self._t_prev = t_s
 
         # Feed-forward rates from the flat outputs (§II-B), reference axes.
-        try:
-            axes = flat_axes(ax, ay, az, cpsi, spsi, g)
-            jx, jy, jz = reference.jerk_m_s3.tolist()
-            sx, sy, sz = reference.snap_m_s4.tolist()
-            ff = flat_feedforward(
-                *axes, cpsi, spsi, jx, jy, jz, sx, sy, sz,
-                float(reference.yaw_rate_rad_s), float(reference.yaw_acceleration_rad_s2),
-            )  # fmt: skip
-        except ZeroDivisionError:  # free-fall reference: no feed-forward
-            ff = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        jx, jy, jz = reference.jerk_m_s3.tolist()
+        sx, sy, sz = reference.snap_m_s4.tolist()
+        ff = reference_feedforward(
+            ax, ay, az, jx, jy, jz, sx, sy, sz, cpsi, spsi,
+            float(reference.yaw_rate_rad_s), float(reference.yaw_acceleration_rad_s2), g,
+        )  # fmt: skip
 
         if est is not None:
             est.update(t_s, vz, 1.0 - 2.0 * (qx * qx + qy * qy), u1)
 
-        return AttitudeThrust(
-            np.array(quat_from_euler_zyx(roll, pitch, yaw)),
-            np.array(ff[:3]),
-            np.array(ff[3:]),
-            u1,
-            self.thrust_model.newtons_to_normalized(u1),
-        )
+        out = np.array((*quat_from_euler_zyx(roll, pitch, yaw), *ff))
+        return AttitudeThrust(out[0:4], out[4:7], out[7:10], u1, self.thrust_model.newtons_to_normalized(u1))
 
 
 class PIDAttitudeController:

@@ -278,10 +278,5 @@ class SE3Controller:
         if est is not None:
             est.update(t_s, vz, cb3z, u1)
 
-        return AttitudeThrust(
-            np.array(quat_from_rotmat(b1x, b2x, b3x, b1y, b2y, b3y, b1z, b2z, b3z)),
-            np.array((w1, w2, w3)),
-            np.array((dw1, dw2, dw3)),
-            u1,
-            self.thrust_model.newtons_to_normalized(u1),
-        )
+        out = np.array((*quat_from_rotmat(b1x, b2x, b3x, b1y, b2y, b3y, b1z, b2z, b3z), w1, w2, w3, dw1, dw2, dw3))
+        return AttitudeThrust(out[0:4], out[4:7], out[7:10], u1, self.thrust_model.newtons_to_normalized(u1))

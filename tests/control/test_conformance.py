@@ -128,3 +128,14 @@ def test_gains_default_to_the_vehicle_file():
     c = make_controller("se3", v)
     assert c.gains.source == g.source
     np.testing.assert_array_equal(c.gains.se3.k_position_n_per_m, g.se3.k_position_n_per_m)
+
+
+@pytest.mark.parametrize("name,vehicle_name", CASES)
+def test_free_fall_reference_gives_a_finite_command(name, vehicle_name):
+    """GIVEN a reference in free fall (r'' = -g a3: no thrust direction, eq. 9) WHEN updated THEN outputs are finite and thrust >= eps."""
+    v, g = vehicle_and_gains(vehicle_name)
+    z = np.zeros(3)
+    ref = FlatOutput(0.0, np.array([0.0, 0.0, 2.0]), z, np.array([0.0, 0.0, -v.gravity_m_s2]), np.ones(3), np.ones(3), 0.3)
+    out = make_controller(name, v, g).update(0.0, hover_state([0.0, 0.0, 2.0]), ref)
+    assert np.all(np.isfinite(out.attitude_q_enu_flu)) and np.all(np.isfinite(out.body_rate_flu_rad_s))
+    assert out.thrust_n >= g.limits.thrust_min_n
