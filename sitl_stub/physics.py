@@ -755,6 +755,8 @@ class Quadrotor:
             c = cmd.tolist() if type(cmd) is np.ndarray and cmd.ndim == 1 else np.asarray(cmd, dtype=float).reshape(-1).tolist()
             if len(c) != 4:
                 raise ValueError(f"step: expected 4 rotor speeds, got {len(c)}")
+            if not math.isfinite(c[0] + c[1] + c[2] + c[3]):
+                raise ValueError(f"step: rotor speed command {c} is not finite")
             for _ in range(n):
                 self._substep(h, None, c)
 
@@ -1010,9 +1012,12 @@ class Quadrotor:
         lo, hi = self.vehicle.rotor_speed_min_rad_s, self._w_max_eff
         if fn is not None:
             t0 = self._t
-            ca = [0.0 if x <= 0.0 else (lo if x < lo else (hi if x > hi else x)) for x in np.asarray(fn(t0), dtype=float).tolist()]
-            cb = [0.0 if x <= 0.0 else (lo if x < lo else (hi if x > hi else x)) for x in np.asarray(fn(t0 + 0.5 * h), dtype=float).tolist()]
-            cc = [0.0 if x <= 0.0 else (lo if x < lo else (hi if x > hi else x)) for x in np.asarray(fn(t0 + h), dtype=float).tolist()]
+            ra, rb, rc = (np.asarray(fn(t), dtype=float).reshape(-1).tolist() for t in (t0, t0 + 0.5 * h, t0 + h))
+            if not (len(ra) == len(rb) == len(rc) == 4) or not math.isfinite(sum(ra) + sum(rb) + sum(rc)):
+                raise ValueError(f"step: the rotor speed command function gave {ra}, {rb}, {rc} (need 4 finite numbers)")
+            ca = [0.0 if x <= 0.0 else (lo if x < lo else (hi if x > hi else x)) for x in ra]
+            cb = [0.0 if x <= 0.0 else (lo if x < lo else (hi if x > hi else x)) for x in rb]
+            cc = [0.0 if x <= 0.0 else (lo if x < lo else (hi if x > hi else x)) for x in rc]
         else:
             ca = cb = cc = [0.0 if x <= 0.0 else (lo if x < lo else (hi if x > hi else x)) for x in c]
         if not self._lag_on:

@@ -140,6 +140,20 @@ def test_rotor_commands_are_clipped_to_the_limits_and_zero_stops():
     )
 
 
+def test_bad_commands_are_refused_not_integrated():
+    """GIVEN a flying vehicle
+    WHEN a command holds NaN, has 3 entries, or dt is not positive
+    THEN step raises ValueError and the state is unchanged."""
+    quad = Quadrotor(VEHICLE, World(), PhysicsOptions.ideal(), state([0.0, 0.0, 5.0]))
+    before = quad.state
+    for args in [(1e-3, np.array([1.0, np.nan, 1.0, 1.0])), (1e-3, np.ones(3)), (0.0, np.ones(4)),
+                 (1e-3, lambda t: np.array([np.inf, 0.0, 0.0, 0.0]))]:
+        with pytest.raises(ValueError):
+            quad.step(*args)
+    np.testing.assert_array_equal(quad.state.position_enu_m, before.position_enu_m)
+    assert quad.state.t_s == before.t_s
+
+
 def mixer_output(w: np.ndarray) -> np.ndarray:
     return VEHICLE.mixer @ (w * w)
 
@@ -333,7 +347,8 @@ def test_battery_sag_lowers_the_top_rotor_speed_as_charge_runs_down():
 def test_no_tunnelling_at_ten_metres_per_second(max_step_s):
     """GIVEN a vehicle 0.5 m up diving at 10 m/s with stopped rotors
     WHEN one long step of 0.25 s is taken (as one integration step or 250)
-    THEN it ends on the floor, not under it, landed, with the touchdown recorded."""
+    THEN it ends on the floor, not under it, landed, with the touchdown time and velocity of the
+    ballistic solution (the crossing is found on the step's cubic interpolant, exact here)."""
     quad = Quadrotor(VEHICLE, World(), PhysicsOptions.ideal(max_step_s=max_step_s), state([0, 0, 0.5], [0, 0, -10.0]))
     quad.step(0.25, np.zeros(4))
     s = quad.state
@@ -344,9 +359,8 @@ def test_no_tunnelling_at_ten_metres_per_second(max_step_s):
     assert td is not None and td.surface == "floor"
     # truth: 0.5 - 10 t - g t^2 / 2 = 0
     t_hit = (-10.0 + math.sqrt(100.0 + 2 * G * 0.5)) / G
-    tol = 2e-3 if max_step_s > 0.01 else 1e-5
-    assert td.t_s == pytest.approx(t_hit, abs=tol)
-    assert td.velocity_enu_m_s[2] == pytest.approx(-10.0 - G * t_hit, abs=0.05 if max_step_s > 0.01 else 1e-4)
+    assert td.t_s == pytest.approx(t_hit, abs=1e-9)
+    assert td.velocity_enu_m_s[2] == pytest.approx(-10.0 - G * t_hit, abs=1e-8)
 
 
 def test_landing_records_touchdown_velocity_and_position():
