@@ -120,11 +120,19 @@ class Violation:
         return not self.value < self.limit
 
     def __str__(self) -> str:
-        name = self.quantity if self.rotor_index is None else f"{self.quantity} {self.rotor_index + 1}"
-        text = f"{name} {self.value:.4g} {self.unit} {'>' if self.above else '<'} {self.limit:.4g} {self.unit}"
+        """E.g. ``thrust 15.2 N > 14.0 N at t = 1.234 s``; rotors are numbered from 1 as in eq. (3)."""
+        name = self.quantity if self.rotor_index is None else f"{self.quantity} (rotor {self.rotor_index + 1})"
+        relation = ">" if self.above else "<"
+        text = f"{name} {_fmt(self.value)} {self.unit} {relation} {_fmt(self.limit)} {self.unit}"
         if self.unit == "rad":
-            text += f" ({math.degrees(self.value):.1f} deg vs {math.degrees(self.limit):.1f} deg)"
+            text += f" ({math.degrees(self.value):.2f} deg {relation} {math.degrees(self.limit):.2f} deg)"
         return f"{text} at t = {self.t_s:.3f} s"
+
+
+def _fmt(x: float) -> str:
+    """Four significant digits, at least one decimal: 15.2, 14.0, 0.4321, 816.8."""
+    text = f"{x:.4g}"
+    return text if ("." in text or "e" in text or "n" in text) else text + ".0"
 
 
 @dataclass(frozen=True)
