@@ -699,6 +699,8 @@ class Quadrotor:
         p = [float(x) for x in state.position_enu_m]
         v = [float(x) for x in state.velocity_enu_m_s]
         self._t = float(state.t_s)
+        self._t_sum = self._t
+        self._t_carry = 0.0
         self._s = p + v + [float(x) for x in q] + [float(x) for x in state.omega_flu_rad_s]
         self._pend_state: list[float] | None = None
         self._mass_rigid = self.vehicle.mass_kg
@@ -746,10 +748,17 @@ class Quadrotor:
             raise ValueError(f"step: dt_s = {dt_s} must be finite and > 0")
         n = max(1, math.ceil(dt_s / self.options.max_step_s - 1e-9))
         h = dt_s / n
+        # Simulated time by compensated (Kahan) summation: no drift over millions of steps.
+        y = dt_s - self._t_carry
+        t_end = self._t_sum + y
+        self._t_carry = (t_end - self._t_sum) - y
+        self._t_sum = t_end
         if callable(rotor_speed_cmd_rad_s):
             fn = rotor_speed_cmd_rad_s
             for _ in range(n):
                 self._substep(h, fn, None)
+            self._t = t_end
+            return
         else:
             cmd = rotor_speed_cmd_rad_s
             c = cmd.tolist() if type(cmd) is np.ndarray and cmd.ndim == 1 else np.asarray(cmd, dtype=float).reshape(-1).tolist()
@@ -759,6 +768,7 @@ class Quadrotor:
                 raise ValueError(f"step: rotor speed command {c} is not finite")
             for _ in range(n):
                 self._substep(h, None, c)
+            self._t = t_end
 
     def step_wrench(self, dt_s: float, thrust_n: float, moments_flu_n_m) -> None:
         """Allocate thrust u1 (N) and moments [u2, u3, u4] (N m, FLU) to rotor speeds

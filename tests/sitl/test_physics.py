@@ -548,6 +548,24 @@ def test_disturbances_are_seeded():
     assert not np.allclose(a, c)
 
 
+def test_simulated_time_does_not_drift_and_reset_replays():
+    """GIVEN a vehicle stepped 20000 times by 1 ms, with seeded disturbances
+    WHEN its time is read, and it is reset and run again
+    THEN the time is exactly 20 s, and the second run repeats the first bit for bit."""
+    opts = PhysicsOptions(disturbance_force_std_n=0.05, seed=3)
+    quad = Quadrotor(VEHICLE, World(), opts, state([0.0, 0.0, 0.0]))
+    for _ in range(20000):
+        quad.step(1e-3, np.zeros(4))
+    assert quad.state.t_s == 20.0
+    start = state([0.0, 0.0, 3.0])
+    runs = []
+    for _ in range(2):
+        quad.reset(start)
+        quad.step(0.3, np.full(4, W_HOVER))
+        runs.append(quad.state.position_enu_m)
+    assert np.array_equal(runs[0], runs[1])
+
+
 # ------------------------------------------------------------------ open loop
 
 
