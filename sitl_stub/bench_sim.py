@@ -139,14 +139,12 @@ def run(
         armed = started = False
         while time.monotonic() < deadline:
             if transport == "mavlink":
-                m = conn.recv_match(type="ATTITUDE_QUATERNION", blocking=True, timeout=0.5)
-                if m is not None:
-                    # ENU z is not in ATTITUDE_QUATERNION: hold a fixed thrust slightly above hover
+                m = conn.recv_match(type=["ATTITUDE_QUATERNION", "LOCAL_POSITION_NED"], blocking=True, timeout=0.5)
+                if m is not None and m.get_type() == "LOCAL_POSITION_NED":
+                    with lock:
+                        state["z"] = -m.z
+                elif m is not None:
                     answer(m.time_boot_ms / 1000.0, state["z"] if state["z"] is not None else 0.0)
-                    lp = conn.recv_match(type="LOCAL_POSITION_NED", blocking=False)
-                    if lp is not None:
-                        with lock:
-                            state["z"] = -lp.z
             else:
                 conn.recv_match(blocking=True, timeout=0.1)
             with lock:
@@ -176,6 +174,13 @@ def run(
                 "ticks_answered": state["answered"],
                 "final_altitude_m": None if state["z"] is None else state["z"] - (state["z0"] or 0.0),
             }
+        # stop the stub while still answering, so its end is no missed deadline
+        proc.send_signal(signal.SIGTERM)
+        stop_by = time.monotonic() + 10.0
+        while proc.poll() is None and time.monotonic() < stop_by:
+            m = conn.recv_match(type="ATTITUDE_QUATERNION", blocking=True, timeout=0.05)
+            if m is not None and transport == "mavlink" and proc.poll() is None:
+                answer(m.time_boot_ms / 1000.0, state["z"] or 0.0)
     finally:
         if session is not None:
             session.close()

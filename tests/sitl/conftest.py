@@ -148,8 +148,8 @@ def _base_args(client_port: int, extra: list[str]) -> list[str]:
 def stub_process():
     started: list[StubProcess] = []
 
-    def start(client_port: int, *extra: str) -> StubProcess:
-        s = StubProcess(["--no-mocap", *_base_args(client_port, list(extra))])
+    def start(client_port: int, *extra: str, mocap: bool = False) -> StubProcess:
+        s = StubProcess([*([] if mocap else ["--no-mocap"]), *_base_args(client_port, list(extra))])
         started.append(s)
         return s
 

@@ -416,3 +416,90 @@ def test_vision_required_to_arm_when_configured():
     ap.handle_odometry(0.0, VisionOdometry(0, np.zeros(3), np.array([1.0, 0, 0, 0]), 2))
     ap.update(0.01, np.zeros(3), np.zeros(3), 0.0, True)
     assert cmd(ap, 0.01, MAV_CMD.COMPONENT_ARM_DISARM, 1) == MAV_RESULT.ACCEPTED
+
+
+# --- closed loop: autopilot + inner loop + physics (no sockets) ------------------------------------
+
+
+def closed_loop(law: str = "se3"):
+    from dataclasses import replace
+
+    from offboard.config import load_vehicle
+    from offboard.control.thrust import ThrustModel
+    from sitl_stub.attitude_loop import InnerLoop
+    from sitl_stub.physics import PhysicsOptions, Quadrotor
+    from sitl_stub.sim import SitlConfig, VehicleSim
+    from sitl_stub.world import World
+
+    vehicle = load_vehicle("hummingbird")
+    config = SitlConfig()
+    quad = Quadrotor(vehicle, World(), PhysicsOptions())
+    tm = ThrustModel.from_config(vehicle)
+    params = AutopilotParams(MIS_TAKEOFF_ALT=1.0, MPC_LAND_SPEED=1.0, LNDMC_TRIG_TIME=0.3, COM_DISARM_LAND=0.5)
+    ap = Autopilot(params, tm.normalized_to_newtons, quad.state.position_enu_m, 0.0)
+    inner = InnerLoop(vehicle, replace(config.inner_loop, law=law), config.position_loop)
+    return VehicleSim(0, vehicle, quad, ap, inner, tm, [], config.rates_hz), tm
+
+
+def fly(v, seconds: float, each=None):
+    dt = 0.002
+    for _ in range(int(round(seconds / dt))):
+        if each is not None:
+            each(v.quad.state.t_s)
+        v.step(dt)
+
+
+@pytest.mark.parametrize("law", ["se3", "px4"])
+def test_takeoff_hold_land_disarm_closed_loop(law):
+    """GIVEN the physics and the inner loop (law se3 or px4) WHEN armed and NAV_TAKEOFF THEN it climbs to
+    MIS_TAKEOFF_ALT (1 m here) and holds within 0.1 m; WHEN NAV_LAND THEN it lands, is detected landed
+    (LNDMC_TRIG_TIME) and disarms (COM_DISARM_LAND)."""
+    v, _ = closed_loop(law)
+    ap = v.autopilot
+    cmd(ap, 0.0, MAV_CMD.COMPONENT_ARM_DISARM, 1)
+    cmd(ap, 0.0, MAV_CMD.NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, math.nan)
+    fly(v, 2.5)
+    assert ap.nav_state is NavState.AUTO_LOITER
+    fly(v, 1.0)
+    p = v.quad.state.position_enu_m
+    assert abs(p[2] - 1.0) < 0.1 and np.hypot(p[0], p[1]) < 0.1
+    cmd(ap, v.quad.state.t_s, MAV_CMD.NAV_LAND)
+    fly(v, 3.0)
+    assert ap.landed and not ap.armed
+    assert v.quad.state.position_enu_m[2] < 0.05
+
+
+def test_offboard_attitude_setpoint_is_tracked_closed_loop():
+    """GIVEN OFFBOARD with a setpoint of 10 deg right roll, facing east (NED/FRD Euler angles) WHEN flown
+    1 s THEN the measured NED/FRD roll and yaw match and the vehicle accelerates south (ENU -y)."""
+    v, tm = closed_loop()
+    ap = v.autopilot
+    hover = tm.hover_normalized(v.vehicle.hover_thrust_n)
+    q_ned = frames.quat_from_euler_zyx(math.radians(10), 0.0, math.radians(90))  # roll right, facing east
+    sp = lambda t: ap.handle_attitude_target(t, AttitudeSetpoint(int(t * 1000), 7, q_ned, np.zeros(3), hover * 1.3))  # noqa: E731
+    sp(0.0)
+    cmd(ap, 0.0, MAV_CMD.COMPONENT_ARM_DISARM, 1)
+    cmd(ap, 0.0, MAV_CMD.DO_SET_MODE, 1, 6)
+    fly(v, 1.0, sp)
+    q_meas_ned = frames.quat_enu_flu_to_ned_frd(v.quad.state.attitude_q_enu_flu)
+    roll, pitch, yaw = frames.euler_zyx_from_rotmat(frames.quat_to_rotmat(q_meas_ned))
+    assert math.degrees(roll) == pytest.approx(10.0, abs=1.0)
+    assert math.degrees(yaw) == pytest.approx(90.0, abs=2.0)
+    # rolling right while facing east tilts the thrust toward south: ENU y decreases
+    assert v.quad.state.velocity_enu_m_s[1] < 0
+
+
+def test_rate_setpoint_is_tracked_closed_loop():
+    """GIVEN OFFBOARD with body rates (0, 0, 1 rad/s) FRD (type_mask 128) WHEN flown THEN the yaw rate
+    converges to -1 rad/s about FLU z (clockwise seen from above)."""
+    v, tm = closed_loop("px4")
+    ap = v.autopilot
+    hover = tm.hover_normalized(v.vehicle.hover_thrust_n)
+    sp = lambda t: ap.handle_attitude_target(  # noqa: E731
+        t, AttitudeSetpoint(int(t * 1000), 128, np.zeros(4), np.array([0.0, 0.0, 1.0]), hover * 1.2)
+    )
+    sp(0.0)
+    cmd(ap, 0.0, MAV_CMD.COMPONENT_ARM_DISARM, 1)
+    cmd(ap, 0.0, MAV_CMD.DO_SET_MODE, 1, 6)
+    fly(v, 1.0, sp)
+    assert v.quad.state.omega_flu_rad_s[2] == pytest.approx(-1.0, abs=0.1)

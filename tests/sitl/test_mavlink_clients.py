@@ -390,3 +390,109 @@ def test_mavsdk_connects_arms_offboard_climbs_and_stop_holds(stub_inprocess, mav
             assert vehicle.autopilot.nav_state is NavState.AUTO_LOITER
 
     asyncio.run(asyncio.wait_for(fly(), 60))
+
+
+# --- Zenoh mocap in lockstep, the bench, the live status line ------------------------------------------------
+
+
+def test_bench_lockstep_with_zenoh_mocap_misses_no_deadline():
+    """GIVEN the stub in lockstep publishing mocap on a loopback Zenoh peer session WHEN the bench's hover
+    client answers every pose with a SET_ATTITUDE_TARGET stamped with the pose time THEN no deadline is
+    missed, every simulated second has its poses, and the client's altitude hold reaches 1 m."""
+    from sitl_stub.bench_sim import run
+
+    r = run(duration_s=3.0, transport="zenoh")
+    assert r["missed_deadlines"] == 0
+    assert r["ticks_answered"] >= 3.0 * 150  # mocap default 200 Hz
+    assert abs(r["final_altitude_m"] - 1.0) < 0.3
+    assert r["rtf"] > 0
+
+
+def test_bench_lockstep_over_mavlink_only():
+    """GIVEN no mocap WHEN the bench client answers ATTITUDE_QUATERNION ticks THEN no deadline is missed."""
+    from sitl_stub.bench_sim import run
+
+    r = run(duration_s=2.0, transport="mavlink")
+    assert r["missed_deadlines"] == 0 and r["sim_time_s"] >= 2.0
+
+
+def test_status_line_on_a_tty(mav_client):
+    """GIVEN stderr is a terminal WHEN the stub runs THEN it writes a live status line with sim time, mode,
+    armed state, position and RTF; it stops cleanly on SIGINT (Ctrl-C) with exit code 0."""
+    import json
+    import pty
+    import select
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    conn, port = mav_client()
+    master, slave = pty.openpty()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sitl_stub", "--no-mocap", "--print-ports", "--onboard-port", "0",
+         "--onboard-remote-port", str(port), "--gcs-port", "-1", "--speed", "4"],
+        stdout=subprocess.PIPE, stderr=slave, text=True,
+    )  # fmt: skip
+    os.close(slave)
+    try:
+        assert json.loads(proc.stdout.readline())["vehicles"]
+        text = b""
+        deadline = time.monotonic() + 20
+        while time.monotonic() < deadline and not (b"RTF=" in text and b"pos=(" in text and b"POSCTL" in text):
+            r, _, _ = select.select([master], [], [], 0.5)
+            if r:
+                text += os.read(master, 4096)
+        line = text.decode(errors="replace")
+        assert "RTF=" in line and "POSCTL" in line and "disarmed" in line and "pos=(" in line and "t=" in line
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        os.close(master)
+
+
+def test_mocap_poses_published_per_vehicle_on_zenoh(stub_process, mav):
+    """GIVEN --vehicles 2 with mocap on a loopback Zenoh endpoint and a unique key prefix WHEN a subscriber
+    listens THEN poses arrive on <prefix>/<name>/mocap/pose and <prefix>/<name>_1/mocap/pose, stamped with
+    simulated time, the second vehicle 1.5 m east of the first."""
+    import socket
+    import threading
+    import time
+
+    from offboard.wire import decode_pose
+    from offboard.zenoh_config import ZenohConfig, mocap_pose_key
+    from sitl_stub.zenoh_io import open_session
+
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    endpoint = f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    s.close()
+    prefix = f"test{os.getpid()}"
+    base = mav.free_udp_port()
+    stub_process(
+        base, "--vehicles", "2", "--zenoh-listen", endpoint, "--key-prefix", prefix, "--vehicle-name", "cf", mocap=True
+    )
+    poses: dict[str, list] = {"cf": [], "cf_1": []}
+    lock = threading.Lock()
+    session = open_session(ZenohConfig(connect_endpoints=(endpoint,), multicast_scouting=False))
+    try:
+        for name in poses:
+            session.declare_subscriber(
+                mocap_pose_key(prefix, name),
+                lambda sample, name=name: (lock.acquire(), poses[name].append(decode_pose(bytes(sample.payload))), lock.release()),
+            )
+
+        def both():
+            with lock:
+                return len(poses["cf"]) >= 5 and len(poses["cf_1"]) >= 5
+
+        assert mav.wait_until(both, 20)
+        with lock:
+            a, b = poses["cf"][-1], poses["cf_1"][-1]
+        assert b.position_enu_m[0] - a.position_enu_m[0] == pytest.approx(1.5, abs=1e-6)
+        assert poses["cf"][1].t_s > poses["cf"][0].t_s >= 0.0
+    finally:
+        session.close()
