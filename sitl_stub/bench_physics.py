@@ -29,8 +29,8 @@ __all__ = ["run"]
 _DT_S = 1e-3
 
 
-def _fly(options: PhysicsOptions, seconds_sim: float, repeats: int) -> float:
-    """Best wall time per 1 ms step, s."""
+def _fly(options: PhysicsOptions, seconds_sim: float, repeats: int) -> tuple[float, float]:
+    """Best wall time and best CPU time of this process per 1 ms step, s."""
     vehicle = load_vehicle("hummingbird")
     w_h = math.sqrt(vehicle.mass_kg * vehicle.gravity_m_s2 / (4.0 * vehicle.k_f))
     n = int(round(seconds_sim / _DT_S))
@@ -38,15 +38,16 @@ def _fly(options: PhysicsOptions, seconds_sim: float, repeats: int) -> float:
     t = np.arange(n) * _DT_S
     wobble = 2.0 * np.sin(2 * math.pi * 0.5 * t)
     cmds = np.stack([w_h + wobble, w_h - wobble, w_h + wobble, w_h - wobble], axis=1)
-    best = math.inf
+    best, best_cpu = math.inf, math.inf
     for _ in range(repeats):
         start = VehicleState(0.0, np.array([0.0, 0.0, 1.5]), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3))
         quad = Quadrotor(vehicle, World(), options, start)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         for i in range(n):
             quad.step(_DT_S, cmds[i])
         best = min(best, (time.perf_counter() - t0) / n)
-    return best
+        best_cpu = min(best_cpu, (time.process_time() - c0) / n)
+    return best, best_cpu
 
 
 def _numpy_reference(seconds_sim: float, repeats: int) -> float:
@@ -102,11 +103,12 @@ def run(seconds_sim: float = 5.0, repeats: int = 3) -> dict:
 
     Returns:
         ``us_per_step`` and ``real_time_factor`` (simulated s per wall s) for the default
-        options, the same for the ideal model (``ideal_...``), and
+        options, the same for the ideal model (``ideal_...``), the CPU-time figures
+        (``cpu_...``, this process only: steadier on a shared machine), and
         ``numpy_reference_us_per_step`` for the numpy version of the ideal RK4 step.
     """
-    default = _fly(PhysicsOptions(), seconds_sim, repeats)
-    ideal = _fly(PhysicsOptions.ideal(), seconds_sim, repeats)
+    default, default_cpu = _fly(PhysicsOptions(), seconds_sim, repeats)
+    ideal, ideal_cpu = _fly(PhysicsOptions.ideal(), seconds_sim, repeats)
     ref = _numpy_reference(min(seconds_sim, 2.0), repeats)
     return {
         "step_s": _DT_S,
@@ -115,6 +117,9 @@ def run(seconds_sim: float = 5.0, repeats: int = 3) -> dict:
         "real_time_factor": _DT_S / default,
         "ideal_us_per_step": ideal * 1e6,
         "ideal_real_time_factor": _DT_S / ideal,
+        "cpu_us_per_step": default_cpu * 1e6,
+        "cpu_real_time_factor": _DT_S / default_cpu,
+        "cpu_ideal_us_per_step": ideal_cpu * 1e6,
         "numpy_reference_us_per_step": ref * 1e6,
         "numpy_reference_real_time_factor": _DT_S / ref,
     }
