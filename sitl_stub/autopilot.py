@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -408,6 +408,9 @@ class Autopilot:
         params: the PX4 parameters.
         normalized_to_newtons: the vehicle's thrust model, normalized [0, 1] -> N.
         initial_position_enu_m: where the vehicle boots (home), ENU, m.
+        initial_yaw_rad: its heading, rad (ENU).
+        available_message_ids: messages the links can send; REQUEST_MESSAGE and
+            SET_MESSAGE_INTERVAL for others are DENIED (``None``: accept every id).
 
     Call order per simulation step (all times in simulated seconds, ``t_s``):
     ``handle_*`` for each message received, then :meth:`update` once, which
@@ -420,8 +423,10 @@ class Autopilot:
         normalized_to_newtons: Callable[[float], float],
         initial_position_enu_m: np.ndarray | None = None,
         initial_yaw_rad: float = 0.0,
+        available_message_ids: frozenset[int] | None = None,
     ) -> None:
         self.params = params
+        self.available_message_ids = available_message_ids
         self._to_newtons = normalized_to_newtons
         self.armed = False
         self.user_intention = NavState.POSCTL
@@ -491,6 +496,54 @@ class Autopilot:
     def offboard_signal_ok(self, t_s: float) -> bool:
         """PX4's offboard check: the last setpoint is younger than COM_OF_LOSS_T."""
         return self._last_setpoint_s is not None and (t_s - self._last_setpoint_s) < self.params.COM_OF_LOSS_T
+
+    # --- parameters (PX4 names) ------------------------------------------------------
+
+    PARAM_INT = ("COM_OBL_RC_ACT", "MAV_SYS_ID")
+    PARAM_NAMES = (
+        "COM_OF_LOSS_T",
+        "COM_OBL_RC_ACT",
+        "COM_FAIL_ACT_T",
+        "COM_DISARM_LAND",
+        "COM_DISARM_PRFLT",
+        "MIS_TAKEOFF_ALT",
+        "MPC_TKO_SPEED",
+        "MPC_LAND_SPEED",
+        "LNDMC_TRIG_TIME",
+        "LNDMC_Z_VEL_MAX",
+        "MAV_SYS_ID",
+    )
+    _PARAM_BOUNDS = {
+        "COM_OF_LOSS_T": (0.001, 60.0),
+        "COM_OBL_RC_ACT": (0, 7),
+        "COM_FAIL_ACT_T": (0.0, 25.0),
+        "COM_DISARM_LAND": (-1.0, 20.0),
+        "COM_DISARM_PRFLT": (-1.0, 60.0),
+        "MIS_TAKEOFF_ALT": (0.0, 100.0),
+        "MPC_TKO_SPEED": (0.01, 5.0),
+        "MPC_LAND_SPEED": (0.01, 5.0),
+        "LNDMC_TRIG_TIME": (0.0, 10.0),
+        "LNDMC_Z_VEL_MAX": (0.01, 5.0),
+    }
+
+    def param_value(self, name: str) -> float | int | None:
+        """A parameter by its PX4 name (``None`` if the stub has no such parameter)."""
+        if name == "MAV_SYS_ID":
+            return self.params.system_id
+        if name not in self.PARAM_NAMES:
+            return None
+        return getattr(self.params, name)
+
+    def set_param(self, name: str, value: float) -> bool:
+        """PARAM_SET: apply a value within PX4's bounds; False (value kept) otherwise or if read-only."""
+        if name not in self._PARAM_BOUNDS or not math.isfinite(value):
+            return False
+        lo, hi = self._PARAM_BOUNDS[name]
+        if not lo <= value <= hi:
+            return False
+        v = int(round(value)) if name in self.PARAM_INT else float(value)
+        self.params = replace(self.params, **{name: v})
+        return True
 
     def drain(self) -> list:
         """Every CommandAck, StatusText, MessageRequest, MessageInterval, GripperAction since the last call."""
@@ -605,12 +658,12 @@ class Autopilot:
             self._out.append(GripperAction(int(p[0]) if math.isfinite(p[0]) else 0, grab=(action == 1)))
             return MAV_RESULT.ACCEPTED
         if c == MAV_CMD.SET_MESSAGE_INTERVAL:
-            if not math.isfinite(p[0]) or not math.isfinite(p[1]):
+            if not math.isfinite(p[0]) or not math.isfinite(p[1]) or not self._can_send(int(p[0])):
                 return MAV_RESULT.DENIED
             self._out.append(MessageInterval(int(p[0]), int(p[1])))
             return MAV_RESULT.ACCEPTED
         if c == MAV_CMD.REQUEST_MESSAGE:
-            if not math.isfinite(p[0]):
+            if not math.isfinite(p[0]) or not self._can_send(int(p[0])):
                 return MAV_RESULT.DENIED
             self._out.append(MessageRequest(int(p[0])))
             return MAV_RESULT.ACCEPTED
@@ -621,6 +674,9 @@ class Autopilot:
             self._out.append(MessageRequest(MSG_ID_HOME_POSITION))
             return MAV_RESULT.ACCEPTED
         return MAV_RESULT.UNSUPPORTED
+
+    def _can_send(self, message_id: int) -> bool:
+        return self.available_message_ids is None or message_id in self.available_message_ids
 
     def _set_mode_command(self, t_s: float, p) -> MAV_RESULT:
         base_mode = int(p[0]) if math.isfinite(p[0]) else 0

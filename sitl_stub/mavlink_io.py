@@ -56,6 +56,7 @@ DEFAULT_RATES_HZ: dict[str, float] = {
     "BATTERY_STATUS": 0.5,
     "ATTITUDE_TARGET": 10.0,
     "HOME_POSITION": 0.5,
+    "GLOBAL_POSITION_INT": 10.0,
 }
 
 
@@ -274,6 +275,14 @@ def time_boot_ms(t_s: float) -> int:
     return int(math.floor(t_s * 1000.0 + 0.5)) & 0xFFFFFFFF
 
 
+def _flat_earth(lat0_deg: float, lon0_deg: float, north_m: float, east_m: float) -> tuple[float, float]:
+    """Latitude and longitude (deg) of a local offset from a reference (equirectangular; fine over a lab)."""
+    r = 6_378_137.0
+    lat = lat0_deg + math.degrees(north_m / r)
+    lon = lon0_deg + math.degrees(east_m / (r * math.cos(math.radians(lat0_deg))))
+    return lat, lon
+
+
 def _f32(x) -> list[float]:
     return [float(v) for v in x]
 
@@ -320,6 +329,20 @@ def encode_telemetry(mav: mavlink2.MAVLink, name: str, s: TelemetrySnapshot):
             0,
             mavlink2.MAV_ESTIMATOR_TYPE_AUTOPILOT,
             100,
+        )
+    if name == "GLOBAL_POSITION_INT":
+        d = s.position_enu_m - s.home_enu_m
+        lat, lon = _flat_earth(s.home_lat_deg, s.home_lon_deg, d[1], d[0])
+        v = frames.enu_to_ned(s.velocity_enu_m_s)
+        hdg = math.degrees(frames.yaw_enu_to_ned(frames.yaw_from_quat(s.attitude_q_enu_flu))) % 360.0
+        return mav.global_position_int_encode(
+            t_ms,
+            int(round(lat * 1e7)),
+            int(round(lon * 1e7)),
+            int(round((s.home_alt_m + d[2]) * 1000)),
+            int(round(d[2] * 1000)),
+            *[int(round(x * 100)) for x in v],
+            int(round(hdg * 100)) % 36000,
         )
     if name == "SYS_STATUS":
         present = _SENSORS | (VISION_BIT if s.vision_seen else 0)
@@ -378,6 +401,7 @@ def encode_telemetry(mav: mavlink2.MAVLink, name: str, s: TelemetrySnapshot):
             | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
             | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_INT
             | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+            | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
         )
         # PX4 encodes version as major<<24 | minor<<16 | patch<<8 | type (255 = release)
         version = (1 << 24) | (15 << 16) | (0 << 8) | 0xFF
@@ -397,6 +421,7 @@ MESSAGE_NAMES_BY_ID = {
     mavlink2.MAVLINK_MSG_ID_ATTITUDE_TARGET: "ATTITUDE_TARGET",
     mavlink2.MAVLINK_MSG_ID_HOME_POSITION: "HOME_POSITION",
     mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION: "AUTOPILOT_VERSION",
+    mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: "GLOBAL_POSITION_INT",
 }
 
 

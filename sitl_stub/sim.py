@@ -41,6 +41,7 @@ from __future__ import annotations
 import math
 import select
 import signal
+import struct
 import sys
 import time
 from dataclasses import dataclass, field, replace
@@ -272,6 +273,10 @@ class VehicleSim:
                     self._dispatch(t_s, ls)
                 elif kind == "ODOMETRY":
                     ap.handle_odometry(t_s, decode_odometry(msg))
+                elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
+                    if msg.target_system not in (0, ap.params.system_id):
+                        continue
+                    self._param(ls, msg)
                 elif kind == "PING":
                     if msg.target_system == 0:
                         ls.link.send(
@@ -280,6 +285,37 @@ class VehicleSim:
                             )
                         )
         self._dispatch(t_s, None)
+
+    def _param(self, ls: _LinkState, msg) -> None:
+        """The parameter protocol for the autopilot's PX4 parameters (bytewise encoding, as PX4)."""
+        ap = self.autopilot
+        names = ap.PARAM_NAMES
+        kind = msg.get_type()
+        if kind == "PARAM_REQUEST_LIST":
+            todo = list(names)
+        else:
+            pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+            pid = pid.rstrip("\x00")
+            if kind == "PARAM_REQUEST_READ" and msg.param_index >= 0:
+                if msg.param_index >= len(names):
+                    return
+                pid = names[msg.param_index]
+            if pid not in names:
+                return  # PX4 stays silent for an unknown parameter
+            if kind == "PARAM_SET":
+                value = msg.param_value
+                if pid in ap.PARAM_INT and msg.param_type == mavlink2.MAV_PARAM_TYPE_INT32:
+                    value = struct.unpack("<i", struct.pack("<f", value))[0]
+                ap.set_param(pid, float(value))
+            todo = [pid]
+        for pid in todo:
+            v = ap.param_value(pid)
+            if pid in ap.PARAM_INT:
+                wire = struct.unpack("<f", struct.pack("<i", int(v)))[0]
+                ptype = mavlink2.MAV_PARAM_TYPE_INT32
+            else:
+                wire, ptype = float(v), mavlink2.MAV_PARAM_TYPE_REAL32
+            ls.link.send(ls.link.mav.param_value_encode(pid.encode(), wire, ptype, len(names), names.index(pid)))
 
     def _dispatch(self, t_s: float, origin: _LinkState | None) -> None:
         """Send what the autopilot produced: ACKs to the link of the command, texts to all."""
@@ -594,7 +630,11 @@ def build_vehicle(
     thrust_model = ThrustModel.from_config(vehicle)
     s0 = quad.state
     autopilot = Autopilot(
-        ap_params, thrust_model.normalized_to_newtons, s0.position_enu_m, frames.yaw_from_quat(s0.attitude_q_enu_flu)
+        ap_params,
+        thrust_model.normalized_to_newtons,
+        s0.position_enu_m,
+        frames.yaw_from_quat(s0.attitude_q_enu_flu),
+        frozenset(MESSAGE_NAMES_BY_ID),
     )
     inner = InnerLoop(vehicle, config.inner_loop, config.position_loop)
     links = [UdpLink("onboard", p.onboard_local, p.onboard_remote, sysid, 1, p.bind_host, p.remote_host, signing_key)]

@@ -503,3 +503,26 @@ def test_rate_setpoint_is_tracked_closed_loop():
     cmd(ap, 0.0, MAV_CMD.DO_SET_MODE, 1, 6)
     fly(v, 1.0, sp)
     assert v.quad.state.omega_flu_rad_s[2] == pytest.approx(-1.0, abs=0.1)
+
+
+def test_request_for_a_message_the_stub_cannot_send_is_denied():
+    """GIVEN the set of messages the links can send WHEN REQUEST_MESSAGE or SET_MESSAGE_INTERVAL names
+    another one THEN DENIED (so a client such as MAVSDK does not wait for it)."""
+    ap = Autopilot(AutopilotParams(), lambda c: c, available_message_ids=frozenset({148, 242}))
+    assert cmd(ap, 0.0, MAV_CMD.REQUEST_MESSAGE, 148) == MAV_RESULT.ACCEPTED
+    assert cmd(ap, 0.0, MAV_CMD.REQUEST_MESSAGE, 397) == MAV_RESULT.DENIED
+    assert cmd(ap, 0.0, MAV_CMD.SET_MESSAGE_INTERVAL, 24, 100000) == MAV_RESULT.DENIED
+
+
+def test_parameters_by_px4_name():
+    """GIVEN the PX4 parameters WHEN set within bounds THEN they apply at once (COM_OF_LOSS_T changes the
+    offboard check); out of bounds, unknown or read-only (MAV_SYS_ID) THEN refused and unchanged."""
+    ap = make()
+    assert ap.param_value("COM_OF_LOSS_T") == 1.0 and ap.param_value("MAV_SYS_ID") == 1
+    assert ap.set_param("COM_OF_LOSS_T", 0.2)
+    setpoint(ap, 0.0)
+    assert cmd(ap, 0.3, MAV_CMD.DO_SET_MODE, 1, 6) == MAV_RESULT.TEMPORARILY_REJECTED
+    assert not ap.set_param("COM_OF_LOSS_T", -1.0) and ap.param_value("COM_OF_LOSS_T") == 0.2
+    assert not ap.set_param("MAV_SYS_ID", 7) and ap.param_value("MAV_SYS_ID") == 1
+    assert not ap.set_param("NOT_A_PARAM", 1.0) and ap.param_value("NOT_A_PARAM") is None
+    assert ap.set_param("COM_OBL_RC_ACT", 5.0) and ap.param_value("COM_OBL_RC_ACT") == 5

@@ -496,3 +496,50 @@ def test_mocap_poses_published_per_vehicle_on_zenoh(stub_process, mav):
         assert poses["cf"][1].t_s > poses["cf"][0].t_s >= 0.0
     finally:
         session.close()
+
+
+def test_parameter_protocol_with_pymavlink(stub_inprocess, mav_client, mav):
+    """GIVEN the stub WHEN PARAM_REQUEST_READ, PARAM_SET and PARAM_REQUEST_LIST THEN PARAM_VALUEs come back
+    with PX4 names and types (int32 bytewise), and a set value applies."""
+    import struct
+
+    conn, port = mav_client()
+    stub = stub_inprocess(port, "--speed", "4")
+    assert conn.wait_heartbeat(timeout=10) is not None
+    conn.mav.param_request_read_send(1, 1, b"COM_OF_LOSS_T", -1)
+    pv = mav.recv(conn, "PARAM_VALUE", 5, lambda m: m.param_id == "COM_OF_LOSS_T")
+    assert pv is not None and pv.param_value == pytest.approx(1.0) and pv.param_type == mavlink2.MAV_PARAM_TYPE_REAL32
+    conn.mav.param_set_send(1, 1, b"COM_OF_LOSS_T", 0.5, mavlink2.MAV_PARAM_TYPE_REAL32)
+    pv = mav.recv(conn, "PARAM_VALUE", 5, lambda m: m.param_id == "COM_OF_LOSS_T")
+    assert pv.param_value == pytest.approx(0.5)
+    assert mav.wait_until(lambda: stub.vehicle.autopilot.params.COM_OF_LOSS_T == 0.5, 5)
+    conn.mav.param_request_list_send(1, 1)
+    seen = {}
+    mav.recv(conn, "PARAM_VALUE", 5, lambda m: seen.setdefault(m.param_id, m) and len(seen) == m.param_count)
+    assert "MIS_TAKEOFF_ALT" in seen and "COM_OBL_RC_ACT" in seen
+    rc = seen["COM_OBL_RC_ACT"]
+    assert rc.param_type == mavlink2.MAV_PARAM_TYPE_INT32
+    assert struct.unpack("<i", struct.pack("<f", rc.param_value))[0] == 4
+
+
+def test_mavsdk_reads_and_writes_a_parameter(stub_inprocess, mav):
+    """GIVEN MAVSDK's param plugin WHEN it reads COM_OF_LOSS_T and sets MIS_TAKEOFF_ALT THEN it gets 1.0 s
+    and the autopilot takes the new takeoff altitude."""
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.param import ParamAsync
+
+    port = mav.free_udp_port()
+    stub = stub_inprocess(port, "--speed", "2")
+
+    async def go():
+        cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        async with Mavsdk(cfg) as m:
+            await m.add_any_connection(f"udpin://0.0.0.0:{port}")
+            system = await m.first_autopilot(timeout_s=10.0)
+            param = ParamAsync(system)
+            assert await param.get_param_float("COM_OF_LOSS_T") == pytest.approx(1.0)
+            await param.set_param_float("MIS_TAKEOFF_ALT", 4.0)
+            assert await param.get_param_int("COM_OBL_RC_ACT") == 4
+
+    asyncio.run(asyncio.wait_for(go(), 60))
+    assert stub.vehicle.autopilot.params.MIS_TAKEOFF_ALT == 4.0
