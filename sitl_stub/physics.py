@@ -858,6 +858,15 @@ class Quadrotor:
         return self._gripper_point()[0]
 
     @property
+    def payload_velocity_enu_m_s(self) -> np.ndarray | None:
+        """Payload centre velocity, ENU, m/s, or ``None`` without payload."""
+        if not self._payload:
+            return None
+        if self._pend_state is not None:
+            return np.array(self._pend_state[3:6])
+        return self._gripper_point()[1]
+
+    @property
     def mass_kg(self) -> float:
         """Current total mass, kg (vehicle plus payload if held)."""
         return self._mass_rigid + (self._payload_mass if self._pend_state is not None else 0.0)

@@ -529,6 +529,45 @@ def test_swinging_payload_keeps_its_link_and_damps_out():
     assert late < 0.5 * early  # and the swing decays
 
 
+def test_swinging_payload_conserves_momentum_and_energy_in_free_fall():
+    """GIVEN a vehicle that has just picked up a swinging payload (no swing damping), rotors then stopped
+    WHEN vehicle and payload fall together for 1 s
+    THEN the total linear momentum changes by -(m + m_p) g t, the angular momentum about the
+    system's centre of mass is conserved, and so is the total energy (the link does no work)."""
+    target = dataclasses.replace(TARGET, pendulum_length_m=0.15, center_enu_m=np.array([1.5, 0.0, 10.0]))
+    v0 = np.array([0.5, 0.0, 0.0])
+    start_gripper = target.center_enu_m - v0 / 0.5 * 0.3
+    opts = PhysicsOptions.ideal(pendulum=True, pendulum_damping_n_s_m=0.0)
+    quad = Quadrotor(VEHICLE, World(grasp_target=target), opts, state(start_gripper + [0, 0, 0.1], v0))
+    while not quad.payload_attached:
+        quad.step(1e-3, rotor_speeds_for(M * G, [0.0, 0.0, 0.0]))
+    mp = target.mass_kg
+    J = VEHICLE.inertia_kg_m2
+
+    def invariants():
+        s = quad.state
+        R = quat_to_rotmat(s.attitude_q_enu_flu)
+        # the body origin is the vehicle's centre of mass (no rigid payload here)
+        r_v, v_v = s.position_enu_m, s.velocity_enu_m_s
+        r_p, v_p = quad.payload_position_enu_m, quad.payload_velocity_enu_m_s
+        p_tot = M * v_v + mp * v_p
+        r_c = (M * r_v + mp * r_p) / (M + mp)
+        v_c = p_tot / (M + mp)
+        L = R @ J @ s.omega_flu_rad_s + M * np.cross(r_v - r_c, v_v - v_c) + mp * np.cross(r_p - r_c, v_p - v_c)
+        w = s.omega_flu_rad_s
+        E = 0.5 * M * v_v @ v_v + 0.5 * mp * v_p @ v_p + 0.5 * w @ J @ w + G * (M * r_v[2] + mp * r_p[2])
+        return s.t_s, p_tot, L, E
+
+    t0, p0, L0, E0 = invariants()
+    for _ in range(10):
+        quad.step(0.1, np.zeros(4))
+        t, p, L, E = invariants()
+        np.testing.assert_allclose(p, p0 - (M + mp) * G * (t - t0) * np.array([0.0, 0.0, 1.0]), atol=1e-9)
+        np.testing.assert_allclose(L, L0, atol=1e-9)
+        assert E == pytest.approx(E0, abs=1e-7)
+    assert quad.state.omega_flu_rad_s @ quad.state.omega_flu_rad_s > 1e-6  # the swing did turn the body
+
+
 # ------------------------------------------------------------------ determinism
 
 
