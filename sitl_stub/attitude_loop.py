@@ -34,6 +34,7 @@ import numpy as np
 
 from offboard import frames
 from offboard.config import Table, VehicleParams
+from offboard.control.se3 import attitude_moments
 from offboard.types import VehicleState
 from sitl_stub.autopilot import AttitudeDemand, IdleDemand, PositionDemand, RateDemand
 
@@ -47,6 +48,7 @@ __all__ = [
 ]
 
 _E3 = np.array([0.0, 0.0, 1.0])
+_ZERO3 = np.zeros(3)
 
 
 @dataclass(frozen=True)
@@ -134,25 +136,6 @@ def desired_attitude_from_thrust(thrust_dir_enu: np.ndarray, yaw_rad: float) -> 
     return np.column_stack([b1, b2, b3])
 
 
-def _eq59_moments(R, omega, R_d, omega_d, omega_d_dot, J, k_R, k_Omega):
-    """Eq. (57)-(59), used until :mod:`offboard.control.se3` provides ``attitude_moments``."""
-    e_R = 0.5 * frames.vee(R_d.T @ R - R.T @ R_d)
-    omega_d_body = R.T @ R_d @ omega_d
-    e_Omega = omega - omega_d_body
-    return (
-        -k_R * e_R
-        - k_Omega * e_Omega
-        + np.cross(omega, J @ omega)
-        - J @ (frames.hat(omega) @ omega_d_body - R.T @ R_d @ omega_d_dot)
-    )
-
-
-def _attitude_moments_fn():
-    from offboard.control import se3  # noqa: PLC0415  (module written by the controls engineer)
-
-    return getattr(se3, "attitude_moments", _eq59_moments)
-
-
 class InnerLoop:
     """Attitude law + position loop of one vehicle; holds the integrators.
 
@@ -173,10 +156,6 @@ class InnerLoop:
         self._rate_integral = np.zeros(3)
         self._prev_omega: np.ndarray | None = None
         self._vel_integral = np.zeros(3)
-        try:
-            self._moments = _attitude_moments_fn()
-        except ImportError:
-            self._moments = _eq59_moments
         self.last_attitude_q_enu_flu = np.array([1.0, 0.0, 0.0, 0.0])
         self.last_body_rate_flu_rad_s = np.zeros(3)
         self.last_thrust_n = 0.0
@@ -220,7 +199,7 @@ class InnerLoop:
         self.last_thrust_n = thrust_n
         if self.params.law == "se3":
             J = self.vehicle.inertia_kg_m2
-            M = self._moments(R, omega, R_d, omega_d, np.zeros(3), J, self.k_R, self.k_Omega)
+            M = attitude_moments(R, omega, R_d, omega_d, _ZERO3, J, self.k_R, self.k_Omega)
             return thrust_n, np.asarray(M, dtype=float)
         rate_sp = self._px4_attitude(R, R_d) + omega_d
         return thrust_n, self._rate_law(dt_s, omega, rate_sp)

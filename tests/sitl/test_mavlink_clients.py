@@ -543,3 +543,43 @@ def test_mavsdk_reads_and_writes_a_parameter(stub_inprocess, mav):
 
     asyncio.run(asyncio.wait_for(go(), 60))
     assert stub.vehicle.autopilot.params.MIS_TAKEOFF_ALT == 4.0
+
+
+def test_mavsdk_takeoff_land_and_telemetry(stub_inprocess, mav):
+    """GIVEN MAVSDK WHEN it arms and takes off (Action.takeoff) THEN telemetry shows armed, in air and an
+    altitude near MIS_TAKEOFF_ALT, flight mode HOLD once there; WHEN it lands (Action.land) THEN the
+    vehicle lands and auto-disarms, which MAVSDK's telemetry sees."""
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+    port = mav.free_udp_port()
+    stub = stub_inprocess(port, "--speed", "4")
+    vehicle = stub.vehicle
+
+    async def first(gen, predicate, timeout_s):
+        async def scan():
+            async for x in gen:
+                if predicate(x):
+                    return x
+
+        return await asyncio.wait_for(scan(), timeout_s)
+
+    async def go():
+        cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        async with Mavsdk(cfg) as m:
+            await m.add_any_connection(f"udpin://0.0.0.0:{port}")
+            system = await m.first_autopilot(timeout_s=10.0)
+            action, telemetry = ActionAsync(system), TelemetryAsync(system)
+            await action.arm()
+            assert await first(telemetry.subscribe_armed(), bool, 10)
+            await action.takeoff()
+            pos = await first(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 2.3, 20)
+            assert abs(pos.relative_altitude_m - 2.5) < 0.3
+            assert await first(telemetry.subscribe_in_air(), bool, 10)
+            assert await first(telemetry.subscribe_flight_mode(), lambda f: f.name == "HOLD", 10)
+            await action.land()
+            assert await first(telemetry.subscribe_armed(), lambda a: not a, 30) is False
+
+    asyncio.run(asyncio.wait_for(go(), 90))
+    assert vehicle.autopilot.landed and vehicle.quad.state.position_enu_m[2] < 0.05
