@@ -441,13 +441,14 @@ TARGET = GraspTarget(center_enu_m=np.array([1.5, 0.0, 0.5]), mass_kg=0.05, spher
 def fly_through_target(velocity, pendulum=False, target=TARGET):
     """Start so that the gripper point (0.1 m below the origin) heads straight at the sphere."""
     v = np.array(velocity, float)
-    start_gripper = TARGET.center_enu_m - v / np.linalg.norm(v) * 0.3
+    lead_m = 0.08  # start outside the 0.05 m capture radius, fly as far past the centre
+    start_gripper = TARGET.center_enu_m - v / np.linalg.norm(v) * lead_m
     origin = start_gripper + np.array([0.0, 0.0, 0.1])
     opts = PhysicsOptions.ideal(pendulum=pendulum, gripper_offset_flu_m=(0.0, 0.0, -0.1))
     quad = Quadrotor(VEHICLE, World(grasp_target=target), opts, state(origin, v))
-    # hover thrust of the vehicle alone: ballistic-free straight flight until the pick-up
-    for _ in range(int(0.6 / np.linalg.norm(v) / 1e-3)):
-        quad.step(1e-3, rotor_speeds_for(quad.mass_kg * G, [0.0, 0.0, 0.0]))
+    # hover thrust of the current mass: straight, unaccelerated flight through the target
+    for _ in range(int(2 * lead_m / np.linalg.norm(v) / 1e-2)):
+        quad.step(1e-2, rotor_speeds_for(quad.mass_kg * G, [0.0, 0.0, 0.0]))
     return quad
 
 
