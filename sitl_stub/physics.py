@@ -29,7 +29,7 @@ The model, with the paper's equation numbers (``paper/`` of the project):
   its hub over the surface below it (floor or a perch platform), clipped at
   ``z >= ground_effect_min_height_ratio * R_rotor`` (the formula diverges at z = R/4
   and is not trusted below about z = R/2). Evaluated once per step from the state at
-  its start.
+  its start; skipped above 25 rotor radii, where it is below 1e-4.
 * Battery: open-circuit voltage from the state of charge (a typical LiPo curve),
   terminal voltage ``V = V_oc - I R_int`` with ``I = P / V`` and ``P`` the electrical
   power (shaft power ``k_m w^3`` per rotor over a propulsion efficiency, plus
@@ -48,8 +48,13 @@ The model, with the paper's equation numbers (``paper/`` of the project):
   centre of mass shifted, inertia by the parallel-axis theorem, linear momentum
   conserved in the inelastic pick-up) or, with ``pendulum`` on, hangs from the gripper
   point on a rigid massless link with viscous swing damping (picked up at rest, so it
-  lags and swings); the link tension and the
-  damping force act back on the body at the gripper point (the swinging of §VIII-D).
+  lags and swings). The link tension is solved from the constraint at every stage
+  and, with the damping force, acts back on the body at the gripper point (the
+  swinging of §VIII-D); after each step the payload is projected back onto its link.
+
+Not modelled: collisions with the sides or undersides of platforms (solid from above
+only), with the rod or the sphere of the target, and of a hanging payload with
+surfaces; wind; blade flapping moments; motor saturation dynamics beyond the limits.
 
 Everything here is pure and deterministic: no clock, no I/O; randomness (optional
 force/torque disturbances) comes from a generator seeded by ``PhysicsOptions.seed``.
@@ -245,8 +250,11 @@ class Touchdown:
 class GraspEvent:
     """One pass of the gripper point into the target's capture radius.
 
+    The pass is found on the gripper point's path over the whole step (so a fast pass
+    is not missed) and judged with its velocity at the end of that step.
+
     Attributes:
-        t_s: simulated time, s.
+        t_s: simulated time at the end of the step of the pass, s.
         captured: whether the gripper closed on the target.
         speed_m_s: approach speed of the gripper point, m/s.
         angle_rad: angle between the approach velocity and the preferred direction, rad.
