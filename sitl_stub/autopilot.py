@@ -197,7 +197,9 @@ class AutopilotParams:
         vision_timeout_s: age after which external vision is stale, s (stub's own; EKF2-like).
         require_vision_to_arm: refuse arming without fresh vision odometry (stub's own).
         system_id: MAV_SYS_ID.
-        home_lat_deg, home_lon_deg, home_alt_m: geodetic home (PX4 SITL's default site), deg, m AMSL.
+        origin_lat_deg, origin_lon_deg, origin_alt_m: geodetic position of the world (mocap) origin,
+            deg, deg, m AMSL (default: PX4 SITL's site). LOCAL_POSITION_NED is in the world frame,
+            as PX4's EKF2 reports it when external vision is its position reference.
     """
 
     COM_OF_LOSS_T: float = 1.0
@@ -213,9 +215,9 @@ class AutopilotParams:
     vision_timeout_s: float = 0.5
     require_vision_to_arm: bool = False
     system_id: int = 1
-    home_lat_deg: float = 47.397742
-    home_lon_deg: float = 8.545594
-    home_alt_m: float = 488.0
+    origin_lat_deg: float = 47.397742
+    origin_lon_deg: float = 8.545594
+    origin_alt_m: float = 488.0
 
 
 def load_autopilot_params(t: Table, system_id: int | None = None) -> AutopilotParams:
@@ -235,9 +237,9 @@ def load_autopilot_params(t: Table, system_id: int | None = None) -> AutopilotPa
         vision_timeout_s=t.number("vision_timeout_s", d.vision_timeout_s, lo=0.0, lo_open=True, hi=10.0),
         require_vision_to_arm=t.boolean("require_vision_to_arm", d.require_vision_to_arm),
         system_id=t.integer("system_id", d.system_id, lo=1, hi=250),
-        home_lat_deg=t.number("home_lat_deg", d.home_lat_deg, lo=-90.0, hi=90.0),
-        home_lon_deg=t.number("home_lon_deg", d.home_lon_deg, lo=-180.0, hi=180.0),
-        home_alt_m=t.number("home_alt_m", d.home_alt_m, lo=-500.0, hi=9000.0),
+        origin_lat_deg=t.number("origin_lat_deg", d.origin_lat_deg, lo=-90.0, hi=90.0),
+        origin_lon_deg=t.number("origin_lon_deg", d.origin_lon_deg, lo=-180.0, hi=180.0),
+        origin_alt_m=t.number("origin_alt_m", d.origin_alt_m, lo=-500.0, hi=9000.0),
     )
     t.reject_unknown()
     if system_id is not None:
@@ -632,7 +634,7 @@ class Autopilot:
         if c == MAV_CMD.NAV_TAKEOFF:
             alt_amsl = p[6]
             if math.isfinite(alt_amsl):
-                target_z = self.home_enu_m[2] + (alt_amsl - self.params.home_alt_m)
+                target_z = alt_amsl - self.params.origin_alt_m
             else:
                 target_z = self.home_enu_m[2] + self.params.MIS_TAKEOFF_ALT
             if not self._change_intention(t_s, NavState.AUTO_TAKEOFF):

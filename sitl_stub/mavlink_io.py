@@ -222,14 +222,14 @@ class TelemetrySnapshot:
     Attributes:
         t_s: simulated time, s (``time_boot_ms``/``time_usec`` derive from it).
         position_enu_m, velocity_enu_m_s, attitude_q_enu_flu, omega_flu_rad_s: the estimate.
-        home_enu_m: home position, ENU, m.
+        home_enu_m: home position (where the vehicle booted), world ENU, m.
         custom_mode, base_mode, system_status: HEARTBEAT fields.
         landed_state: MAV_LANDED_STATE.
         vision_ok, vision_seen: external-vision health (fresh) and presence (ever received).
         battery_voltage_v, battery_current_a, battery_remaining: battery (remaining in [0, 1]).
         target_q_enu_flu, target_body_rate_flu_rad_s, target_thrust_normalized, target_type_mask:
             the attitude setpoint in force (ATTITUDE_TARGET).
-        home_lat_deg, home_lon_deg, home_alt_m: geodetic home.
+        origin_lat_deg, origin_lon_deg, origin_alt_m: geodetic position of the world origin.
     """
 
     t_s: float
@@ -251,9 +251,9 @@ class TelemetrySnapshot:
     target_body_rate_flu_rad_s: np.ndarray
     target_thrust_normalized: float
     target_type_mask: int
-    home_lat_deg: float
-    home_lon_deg: float
-    home_alt_m: float
+    origin_lat_deg: float
+    origin_lon_deg: float
+    origin_alt_m: float
 
 
 _SENSORS = (
@@ -305,11 +305,11 @@ def encode_telemetry(mav: mavlink2.MAVLink, name: str, s: TelemetrySnapshot):
         w = frames.flu_to_frd(s.omega_flu_rad_s)
         return mav.attitude_encode(t_ms, roll, pitch, yaw, *_f32(w))
     if name == "LOCAL_POSITION_NED":
-        p = frames.enu_to_ned(s.position_enu_m - s.home_enu_m)
+        p = frames.enu_to_ned(s.position_enu_m)
         v = frames.enu_to_ned(s.velocity_enu_m_s)
         return mav.local_position_ned_encode(t_ms, *_f32(p), *_f32(v))
     if name == "ODOMETRY":
-        p = frames.enu_to_ned(s.position_enu_m - s.home_enu_m)
+        p = frames.enu_to_ned(s.position_enu_m)
         q = frames.quat_enu_flu_to_ned_frd(s.attitude_q_enu_flu)
         # PX4 sends the velocity in the body frame (MAV_FRAME_BODY_FRD)
         R = frames.quat_to_rotmat(s.attitude_q_enu_flu)
@@ -331,16 +331,16 @@ def encode_telemetry(mav: mavlink2.MAVLink, name: str, s: TelemetrySnapshot):
             100,
         )
     if name == "GLOBAL_POSITION_INT":
-        d = s.position_enu_m - s.home_enu_m
-        lat, lon = _flat_earth(s.home_lat_deg, s.home_lon_deg, d[1], d[0])
+        p = s.position_enu_m
+        lat, lon = _flat_earth(s.origin_lat_deg, s.origin_lon_deg, p[1], p[0])
         v = frames.enu_to_ned(s.velocity_enu_m_s)
         hdg = math.degrees(frames.yaw_enu_to_ned(frames.yaw_from_quat(s.attitude_q_enu_flu))) % 360.0
         return mav.global_position_int_encode(
             t_ms,
             int(round(lat * 1e7)),
             int(round(lon * 1e7)),
-            int(round((s.home_alt_m + d[2]) * 1000)),
-            int(round(d[2] * 1000)),
+            int(round((s.origin_alt_m + p[2]) * 1000)),
+            int(round((p[2] - s.home_enu_m[2]) * 1000)),
             *[int(round(x * 100)) for x in v],
             int(round(hdg * 100)) % 36000,
         )
@@ -382,11 +382,13 @@ def encode_telemetry(mav: mavlink2.MAVLink, name: str, s: TelemetrySnapshot):
         w = frames.flu_to_frd(s.target_body_rate_flu_rad_s)
         return mav.attitude_target_encode(t_ms, s.target_type_mask, _f32(q), *_f32(w), float(s.target_thrust_normalized))
     if name == "HOME_POSITION":
-        p = frames.enu_to_ned(np.zeros(3))
+        h = s.home_enu_m
+        p = frames.enu_to_ned(h)
+        lat, lon = _flat_earth(s.origin_lat_deg, s.origin_lon_deg, h[1], h[0])
         return mav.home_position_encode(
-            int(s.home_lat_deg * 1e7),
-            int(s.home_lon_deg * 1e7),
-            int(s.home_alt_m * 1000),
+            int(round(lat * 1e7)),
+            int(round(lon * 1e7)),
+            int(round((s.origin_alt_m + h[2]) * 1000)),
             *_f32(p),
             [1.0, 0.0, 0.0, 0.0],
             0.0,

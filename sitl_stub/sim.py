@@ -246,6 +246,7 @@ class VehicleSim:
         self.missed_deadlines = 0
         self.setpoints_received = 0
         self.gripper_closed = True
+        self._vision_warn_next_s = -math.inf
         self.statustexts: list[StatusText] = []
         self._demand = None
 
@@ -272,7 +273,9 @@ class VehicleSim:
                     ap.handle_command(t_s, decode_command(msg))
                     self._dispatch(t_s, ls)
                 elif kind == "ODOMETRY":
-                    ap.handle_odometry(t_s, decode_odometry(msg))
+                    odom = decode_odometry(msg)
+                    ap.handle_odometry(t_s, odom)
+                    self._check_vision(t_s, odom)
                 elif kind in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
                     if msg.target_system not in (0, ap.params.system_id):
                         continue
@@ -285,6 +288,22 @@ class VehicleSim:
                             )
                         )
         self._dispatch(t_s, None)
+
+    VISION_MISMATCH_M = 0.3
+
+    def _check_vision(self, t_s: float, odom) -> None:
+        """Warn (STATUSTEXT, at most every 5 s) when the app's vision position is far from the vehicle:
+        the usual cause is a frame mix-up (ENU sent as NED, or a different origin)."""
+        if not np.all(np.isfinite(odom.position_ned_m)):
+            return
+        truth_ned = frames.enu_to_ned(self.quad.state.position_enu_m)
+        err = float(np.linalg.norm(odom.position_ned_m - truth_ned))
+        if err > self.VISION_MISMATCH_M and t_s >= self._vision_warn_next_s:
+            self._vision_warn_next_s = t_s + 5.0
+            text = StatusText(4, f"Vision pos off by {err:.2f} m: frame? (NED, world)")
+            self.statustexts.append(text)
+            for ls in self.links:
+                ls.link.send(ls.link.mav.statustext_encode(text.severity, text.text.encode()[:50], 0, 0))
 
     def _param(self, ls: _LinkState, msg) -> None:
         """The parameter protocol for the autopilot's PX4 parameters (bytewise encoding, as PX4)."""
@@ -379,9 +398,9 @@ class VehicleSim:
             target_body_rate_flu_rad_s=target_rate,
             target_thrust_normalized=thrust_norm,
             target_type_mask=mask,
-            home_lat_deg=ap.params.home_lat_deg,
-            home_lon_deg=ap.params.home_lon_deg,
-            home_alt_m=ap.params.home_alt_m,
+            origin_lat_deg=ap.params.origin_lat_deg,
+            origin_lon_deg=ap.params.origin_lon_deg,
+            origin_alt_m=ap.params.origin_alt_m,
         )
 
     def send_telemetry(self, t_s: float) -> None:

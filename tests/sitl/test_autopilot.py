@@ -379,8 +379,8 @@ def test_every_command_is_acknowledged(command, params, result, output):
 
 
 def test_takeoff_altitude_is_amsl():
-    """GIVEN home at 488 m AMSL WHEN NAV_TAKEOFF to 491 m AMSL THEN the target is 3 m above home."""
-    ap = make(home_alt_m=488.0)
+    """GIVEN the world origin (and home) at 488 m AMSL WHEN NAV_TAKEOFF to 491 m AMSL THEN the target is 3 m up."""
+    ap = make(origin_alt_m=488.0)
     cmd(ap, 0.0, MAV_CMD.COMPONENT_ARM_DISARM, 1)
     cmd(ap, 0.0, MAV_CMD.NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 491.0)
     d = ap.update(0.01, np.zeros(3), np.zeros(3), 0.0, True)

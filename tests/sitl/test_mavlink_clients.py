@@ -152,6 +152,27 @@ def test_telemetry_fields_frames_and_landed_state(stub_inprocess, mav_client, ma
     assert not ss.onboard_control_sensors_present & mavlink2.MAV_SYS_STATUS_SENSOR_VISION_POSITION
 
 
+def test_vision_odometry_in_the_wrong_frame_is_flagged(stub_inprocess, mav_client, mav):
+    """GIVEN the vehicle at the world origin WHEN the app's ODOMETRY puts it 1 m north (as a frame or
+    origin mix-up would) THEN a STATUSTEXT warns of the 1 m mismatch and names the frame."""
+    conn, port = mav_client()
+    stub_inprocess(port, "--speed", "4")
+    assert conn.wait_heartbeat(timeout=10) is not None
+    nan21 = [math.nan] * 21
+
+    def send_bad(_m):
+        # vehicle at ENU (0, 0, 0); claim NED x = 1 (1 m north): off by 1 m
+        conn.mav.odometry_send(
+            0, 1, 12, 1.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, nan21, nan21, 0,
+            mavlink2.MAV_ESTIMATOR_TYPE_VISION,
+        )
+        return False
+
+    st = mav.recv(conn, ["STATUSTEXT", "ATTITUDE_QUATERNION"], 10,
+                  lambda m: send_bad(m) if m.get_type() != "STATUSTEXT" else "frame" in m.text)  # fmt: skip
+    assert st is not None and "1.00 m" in st.text
+
+
 def test_vision_odometry_sets_and_clears_health(stub_inprocess, mav_client, mav):
     """GIVEN ODOMETRY (VISION) from the app WHEN it streams THEN SYS_STATUS reports vision healthy;
     WHEN it stops THEN a STATUSTEXT warns and the health bit clears."""
