@@ -909,6 +909,7 @@ class Quadrotor:
             *o.body_drag_n_s2_m2, bool(o.rotor_drag), bool(o.body_drag),
         )
         self._drag_on = bool(o.rotor_drag or o.body_drag)
+        self._noise_on = o.disturbance_force_std_n > 0.0 or o.disturbance_torque_std_n_m > 0.0
         self._P = (
             1.0 / self._mass_rigid, veh.gravity_m_s2,
             *[float(x) for x in J.reshape(-1)],
@@ -1066,7 +1067,7 @@ class Quadrotor:
         wa, wb, wc = self._rotor_speeds(h, fn, c)
         s0 = self._s
         kfs = self._thrust_coefficients(s0) if o.ground_effect else self._kfs_const
-        ext = self._ext()
+        ext = self._ext() if self._noise_on else _NO_EXT
         if self._drag_on:
             d = _drag(s0, wa, self._Pd)
             prev = self._drag_prev
