@@ -23,6 +23,7 @@ import numpy as np
 from offboard.config import ConfigError, Table, VehicleParams, load_toml, resolve_config
 
 __all__ = [
+    "resolve_gains",
     "SE3Gains",
     "PIDGains",
     "LQRGains",
@@ -87,12 +88,16 @@ class LQRGains:
         max_position_error_m: Bryson bound on the position error per axis, m.
         max_velocity_error_m_s: Bryson bound on the velocity error per axis, m/s.
         max_yaw_error_rad: Bryson bound on the yaw error, rad.
+        attitude_q_r_scale: the same knob for the attitude-only LQR
+            (:class:`~offboard.control.lqr.LQRAttitudeController`, an autopilot inner
+            loop), which must be several times faster than the position loop it serves.
     """
 
     q_r_scale: float
     max_position_error_m: np.ndarray
     max_velocity_error_m_s: np.ndarray
     max_yaw_error_rad: float
+    attitude_q_r_scale: float
 
 
 @dataclass(frozen=True)
@@ -213,6 +218,7 @@ def _read_lqr(t: Table) -> LQRGains:
         max_position_error_m=_positive_vector(t, "max_position_error_m"),
         max_velocity_error_m_s=_positive_vector(t, "max_velocity_error_m_s"),
         max_yaw_error_rad=math.radians(t.number("max_yaw_error_deg", lo=0.0, lo_open=True, hi=180.0)),
+        attitude_q_r_scale=t.number("attitude_q_r_scale", lo=0.0, lo_open=True, hi=1e9),
     )
     t.reject_unknown()
     return g

@@ -24,6 +24,8 @@ The cost is thereby defined in the heading frame.
 * :class:`LQRController` (``lqr``): the translational subsystem of eq. (47) with
   roll, pitch and u1 as inputs (the eq. 38 model), giving attitude + thrust
   setpoints for offboard use; tilt limit with altitude priority as in the PID.
+* :class:`LQRAttitudeController`: the rotational block of eq. (47) alone, moments
+  from an attitude setpoint (an autopilot's inner loop, like eq. 46 for the PID).
 """
 
 from __future__ import annotations
@@ -55,8 +57,11 @@ __all__ = [
     "full_state_weights",
     "translational_weights",
     "lqr_gain",
+    "attitude_model",
+    "attitude_weights",
     "LQRController",
     "LQRFullStateController",
+    "LQRAttitudeController",
 ]
 
 
@@ -311,3 +316,54 @@ class LQRFullStateController:
         return AttitudeThrust(
             out[0:4], out[4:7], out[7:10], u1, self.thrust_model.newtons_to_normalized(u1), out[10:13]
         )
+
+
+def attitude_model(vehicle: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
+    """``(A, B)`` of the rotational block of eq. (47): states ``[roll, pitch, yaw, Omega]``, inputs ``[u2, u3, u4]``."""
+    A = np.zeros((6, 6))
+    A[0:3, 3:6] = np.eye(3)
+    B = np.zeros((6, 3))
+    B[3:6, :] = np.linalg.inv(vehicle.inertia_kg_m2)
+    return A, B
+
+
+def attitude_weights(vehicle: VehicleParams, gains: ControllerGains) -> tuple[np.ndarray, np.ndarray]:
+    """``(Q, R)`` of the rotational block by Bryson's rule, the bounds of :func:`full_state_weights`,
+    Q scaled by ``attitude_q_r_scale`` instead of ``q_r_scale``."""
+    Q, R = full_state_weights(vehicle, gains)
+    Q = Q[6:12, 6:12] * (gains.lqr.attitude_q_r_scale / gains.lqr.q_r_scale)
+    return Q, R[1:4, 1:4]
+
+
+class LQRAttitudeController:
+    """LQR on the rotational block of eq. (47): moments from an attitude setpoint (an autopilot inner loop).
+
+    ``[u2, u3, u4] = K [wrap(gamma_des - gamma), Omega_des - Omega] + J Omega_des'`` with Z-Y-X
+    Euler angles (roll and yaw errors wrapped), the same interface as
+    :class:`offboard.control.pid.PIDAttitudeController` so a simulator can pick
+    SE(3), PID or LQR for its attitude loop.
+    """
+
+    def __init__(self, vehicle: VehicleParams, gains: ControllerGains) -> None:
+        A, B = attitude_model(vehicle)
+        Q, R = attitude_weights(vehicle, gains)
+        self.K = lqr_gain(A, B, Q, R)  # (3, 6)
+        self._J = np.asarray(vehicle.inertia_kg_m2, dtype=float)
+
+    def reset(self) -> None:
+        """No memory: nothing to forget."""
+
+    def update(
+        self,
+        t_s: float,
+        attitude_q_enu_flu: np.ndarray,
+        omega_flu_rad_s: np.ndarray,
+        setpoint: AttitudeThrust,
+    ) -> np.ndarray:
+        """Moments [u2, u3, u4], N m, FLU, for the measured attitude and a setpoint."""
+        roll, pitch, yaw = euler_zyx_from_quat(*attitude_q_enu_flu.tolist())
+        roll_d, pitch_d, yaw_d = euler_zyx_from_quat(*setpoint.attitude_q_enu_flu.tolist())
+        e = np.array(
+            [wrap_pi(roll_d - roll), pitch_d - pitch, wrap_pi(yaw_d - yaw), *(setpoint.body_rate_flu_rad_s - omega_flu_rad_s)]
+        )
+        return self.K @ e + self._J @ setpoint.angular_acceleration_flu_rad_s2

@@ -3,8 +3,11 @@
 RK4 on eq. (4-5) with quaternion kinematics ``q' = 1/2 q (0, Omega)`` and
 renormalization after every step, zero-order hold on the inputs, plain floats
 for speed. Rotor limits: the inputs ``[u1, u2, u3, u4]`` are mapped to squared
-rotor speeds with the inverse mixer (eq. 3), clipped to the rotor-speed limits
-and mapped back, as real rotors would saturate.
+rotor speeds with the inverse mixer (eq. 3) and kept within the rotor-speed
+limits with PX4's mixer priorities (thrust lowered first, or raised with
+airmode, then roll/pitch scaled, yaw last), then mapped back. Airmode is on by
+default: without it a vehicle commanded to the least thrust eps (§VI) has
+almost no moment left, and no attitude law can turn it over.
 
 :func:`simulate` runs the same cascade as the flight app + autopilot: a
 position-level controller at the mocap rate whose AttitudeThrust goes through
@@ -23,6 +26,7 @@ import numpy as np
 
 from offboard.config import VehicleParams
 from offboard.control.gains import ControllerGains
+from offboard.control.lqr import LQRAttitudeController
 from offboard.control.pid import PIDAttitudeController
 from offboard.control.se3 import attitude_errors, attitude_moments
 from offboard.control.thrust import ThrustModel
@@ -30,11 +34,22 @@ from offboard.frames import quat_to_rotmat
 from offboard.types import AttitudeThrust, FlatOutput, VehicleState
 
 
+def _fit_scale(level: np.ndarray, delta: np.ndarray, lo: float, hi: float) -> float:
+    """Largest k in [0, 1] with lo <= level + k delta <= hi for every rotor."""
+    k = 1.0
+    for a, d in zip(level.tolist(), delta.tolist()):
+        if d > 0.0:
+            k = min(k, max(0.0, (hi - a) / d))
+        elif d < 0.0:
+            k = min(k, max(0.0, (a - lo) / -d))
+    return k
+
+
 class RigidBody:
     """Quadrotor rigid body (eq. 4-5), world ENU, body FLU; ``mass_kg`` may change in flight."""
 
     def __init__(self, vehicle: VehicleParams, position_m, velocity_m_s=(0, 0, 0), q=(1, 0, 0, 0), omega=(0, 0, 0),
-                 rotor_limits: bool = True) -> None:  # fmt: skip
+                 rotor_limits: bool = True, airmode: bool = True) -> None:  # fmt: skip
         self.vehicle = vehicle
         self.mass_kg = vehicle.mass_kg
         self.g = vehicle.gravity_m_s2
@@ -42,6 +57,7 @@ class RigidBody:
         assert np.allclose(J, np.diag(np.diag(J))), "the test integrator assumes a diagonal inertia"
         self.Jd = tuple(np.diag(J).tolist())
         self.rotor_limits = rotor_limits
+        self.airmode = airmode
         self.mixer = vehicle.mixer
         self.mixer_inv = np.linalg.inv(self.mixer)
         self.w2_min = vehicle.rotor_speed_min_rad_s**2
@@ -70,11 +86,34 @@ class RigidBody:
         )  # fmt: skip
 
     def saturate(self, u1: float, moments) -> tuple[float, float, float, float]:
-        """Inputs the rotors can make: eq. (3) inverted, speeds clipped, eq. (3) again."""
-        u = np.array([u1, *moments])
+        """Inputs the rotors can make (eq. 3), with PX4's priorities when a rotor saturates.
+
+        As PX4's mixer (ControlAllocationSequentialDesaturation): thrust is lowered
+        to make room at the top; with ``airmode`` (PX4 MC_AIRMODE = roll/pitch) it
+        may also rise to make room at the bottom, without it roll and pitch are
+        scaled down instead; yaw gets what is left.
+        """
         if not self.rotor_limits:
-            return tuple(u.tolist())
-        w2 = np.clip(self.mixer_inv @ u, self.w2_min, self.w2_max)
+            return (float(u1), *map(float, moments))
+        lo, hi = self.w2_min, self.w2_max
+        Minv = self.mixer_inv
+        base = Minv[:, 0] * u1
+        rp = Minv[:, 1] * moments[0] + Minv[:, 2] * moments[1]
+        yaw = Minv[:, 3] * moments[2]
+        spread = rp.max() - rp.min()
+        if spread > hi - lo:  # more differential than the rotors span: scale roll/pitch
+            rp = rp * ((hi - lo) / spread)
+        over = (base + rp).max() - hi
+        if over > 0.0:  # thrust is lowered to make room at the top
+            base = base - over
+        if self.airmode:  # MC_AIRMODE roll/pitch: thrust may also rise to make room at the bottom
+            under = lo - (base + rp).min()
+            if under > 0.0:
+                base = base + under
+        base = np.clip(base, lo, hi)
+        rp = rp * _fit_scale(base, rp, lo, hi)  # what still does not fit: roll/pitch give way
+        yaw = yaw * _fit_scale(base + rp, yaw, lo, hi)
+        w2 = np.clip(base + rp + yaw, lo, hi)
         return tuple((self.mixer @ w2).tolist())
 
     def step(self, dt: float, u1: float, moments) -> None:
@@ -147,7 +186,8 @@ def simulate(
     """Fly ``controller`` on ``body`` along ``reference`` for ``t_end_s`` seconds.
 
     Args:
-        inner: ``"se3"`` (eq. 59 attitude law), ``"pid"`` (eq. 46) or ``"direct"``
+        inner: ``"se3"`` (eq. 59 attitude law), ``"pid"`` (eq. 46), ``"lqr"`` (rotational
+            block of eq. 47) or ``"direct"``
             (apply the controller's own moments: full-state LQR; then it runs at
             ``inner_rate_hz``).
         mass_schedule: true mass as a function of time (a grasped payload), kg.
@@ -155,7 +195,8 @@ def simulate(
     thrust_model = ThrustModel.from_config(gains.thrust_model)
     J = np.asarray(vehicle.inertia_kg_m2, dtype=float)
     kR, kW = gains.se3.k_attitude_n_m_per_rad, gains.se3.k_omega_n_m_s_per_rad
-    pid_att = PIDAttitudeController(vehicle, gains) if inner == "pid" else None
+    att_loop = {"pid": PIDAttitudeController, "lqr": LQRAttitudeController}.get(inner)
+    att_loop = att_loop(vehicle, gains) if att_loop is not None else None
     dt = 1.0 / inner_rate_hz
     n_steps = int(round(t_end_s * inner_rate_hz))
     ratio = 1 if inner == "direct" else int(round(inner_rate_hz / outer_rate_hz))
@@ -191,6 +232,6 @@ def simulate(
                 moments = attitude_moments(R, state.omega_flu_rad_s, R_d, sp.body_rate_flu_rad_s,
                                            sp.angular_acceleration_flu_rad_s2, J, kR, kW)  # fmt: skip
             else:
-                moments = pid_att.update(t, state.attitude_q_enu_flu, state.omega_flu_rad_s, sp)
+                moments = att_loop.update(t, state.attitude_q_enu_flu, state.omega_flu_rad_s, sp)
         body.step(dt, u1, moments)
     return log.arrays()

@@ -25,6 +25,7 @@ GRASP_CASES = [
     ("pid", "se3", 0.06),
     ("pid", "pid", 0.06),
     ("lqr", "se3", 0.05),
+    ("lqr", "lqr", 0.05),
     ("lqr_full", "direct", 0.01),
 ]
 
@@ -77,6 +78,7 @@ UPSET_CASES = [
     ("pid", "pid"),  # the paper's PID cascade, eq. (39-46)
     ("pid", "se3"),  # PID offboard, SE(3) autopilot
     ("lqr", "se3"),  # cascade LQR offboard, SE(3) autopilot
+    ("lqr", "lqr"),  # cascade LQR offboard, LQR attitude loop
     ("lqr_full", "direct"),  # full-state LQR, eq. (48)
 ]
 

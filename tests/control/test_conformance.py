@@ -87,12 +87,15 @@ def test_quaternion_and_its_negative_give_the_same_command(name, vehicle_name):
     """GIVEN a state and the same state with -q WHEN updated from a fresh controller THEN the outputs are identical."""
     v, g = vehicle_and_gains(vehicle_name)
     rng = np.random.default_rng(7)
+    ca, cb = make_controller(name, v, g), make_controller(name, v, g)
     for _ in range(20):
         s = random_state(rng)
         r = random_reference(rng)
         neg = VehicleState(s.t_s, s.position_enu_m, s.velocity_enu_m_s, -s.attitude_q_enu_flu, s.omega_flu_rad_s)
-        a = make_controller(name, v, g).update(0.0, s, r)
-        b = make_controller(name, v, g).update(0.0, neg, r)
+        ca.reset()
+        cb.reset()
+        a = ca.update(0.0, s, r)
+        b = cb.update(0.0, neg, r)
         np.testing.assert_allclose(quat_to_rotmat(a.attitude_q_enu_flu), quat_to_rotmat(b.attitude_q_enu_flu), atol=1e-12)
         assert a.thrust_n == pytest.approx(b.thrust_n, abs=1e-12)
         np.testing.assert_allclose(a.body_rate_flu_rad_s, b.body_rate_flu_rad_s, atol=1e-12)

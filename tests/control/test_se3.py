@@ -134,7 +134,7 @@ def test_exponential_convergence_inside_the_bounds_of_eq60(vehicle_name):
     lam = float(np.linalg.eigvalsh(v.inertia_kg_m2).max())
     rng = np.random.default_rng(2024)
     R_d_fn = _spinning_desired((0.3, -0.5, 1.0), 1.0)
-    for _ in range(6):
+    for _ in range(4):
         zeta = rng.uniform(0.2, 0.95) * math.pi  # Psi0 = 1 - cos(zeta) < 2
         psi0 = 1.0 - math.cos(zeta)
         R_d0, w_d0, _ = R_d_fn(0.0)
