@@ -99,7 +99,6 @@ class UdpLink:
     ) -> None:
         self.name = name
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.sock.bind((bind_host, local_port))
         self.sock.setblocking(False)
         self.local_port = self.sock.getsockname()[1]

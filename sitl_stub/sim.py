@@ -690,7 +690,15 @@ def mocap_factory(
         if mocap_config
         else mocap_mod.MocapOptions(seed=seed, ros2=zc.ros2)
     )
-    session = zenoh_io.open_session(zc)
+    import zenoh  # noqa: PLC0415
+
+    try:
+        session = zenoh_io.open_session(zc)
+    except zenoh.ZError as e:
+        raise ConfigError(
+            f"cannot open the Zenoh session (listen {list(zc.listen_endpoints)}): {e}; another simulator "
+            "running? use --zenoh-listen ENDPOINT or --no-mocap"
+        ) from None
 
     def make(i: int):
         name = vehicle_name if i == 0 else f"{vehicle_name}_{i}"
