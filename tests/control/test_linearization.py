@@ -181,3 +181,38 @@ def test_pid_cascade_is_stable_on_the_linear_model(vehicle_name):
     Acl[:12] += B @ Bu
     eig = np.linalg.eigvals(Acl)
     assert eig.real.max() < 0.0, eig
+
+
+@pytest.mark.parametrize("vehicle_name", VEHICLES)
+def test_attitude_lqr_is_the_rotational_block_and_faster_than_the_position_loop(vehicle_name):
+    """GIVEN the rotational block of eq. (47) WHEN its LQR gain is formed THEN it is Hurwitz and its slowest roll/pitch
+    pole is at least twice as fast as the slowest pole of the cascade position LQR it serves."""
+    from offboard.control.lqr import LQRAttitudeController, attitude_model
+
+    v, g = vehicle_and_gains(vehicle_name)
+    A_full, B_full = hover_linearization(v, 0.0)
+    A, B = attitude_model(v)
+    np.testing.assert_array_equal(A, A_full[6:12, 6:12])
+    np.testing.assert_array_equal(B, B_full[6:12, 1:4])
+    K = LQRAttitudeController(v, g).K
+    eig_rp = np.linalg.eigvals((A - B @ K)[np.ix_([0, 1, 3, 4], [0, 1, 3, 4])])
+    At, Bt = translational_model(v)
+    eig_pos = np.linalg.eigvals(At - Bt @ make_controller("lqr", v, g).K)
+    assert np.linalg.eigvals(A - B @ K).real.max() < 0.0
+    # Bryson's rule puts the slow roll/pitch pole near max_body_rate / max_tilt (10/1.05 rad/s for the
+    # Hummingbird): about twice the position loop's, enough for the closed loops of test_closed_loop.py.
+    assert -eig_rp.real.max() > 2.0 * -eig_pos.real.max()
+    assert -eig_rp.real.max() == pytest.approx(v.max_body_rate_rad_s / v.max_tilt_rad, rel=0.05)
+
+
+def test_attitude_lqr_wraps_yaw_across_pi():
+    """GIVEN yaw 179 deg desired and -179 deg measured WHEN the attitude LQR runs THEN the yaw moment is that of the short-way error, -2 deg."""
+    from offboard.control.lqr import LQRAttitudeController
+    from offboard.types import AttitudeThrust
+
+    v, g = vehicle_and_gains("hummingbird")
+    c = LQRAttitudeController(v, g)
+    z = np.zeros(3)
+    sp = AttitudeThrust(quat_from_euler_zyx(0.0, 0.0, math.radians(179)), z, z, 5.0, 0.3)
+    m = c.update(0.0, quat_from_euler_zyx(0.0, 0.0, math.radians(-179)), z, sp)
+    assert m[2] == pytest.approx(c.K[2, 2] * math.radians(-2.0), rel=1e-6)
