@@ -258,22 +258,18 @@ def _constants_for(vehicle: VehicleParams) -> _VehicleConstants:
 # --- the kernel ----------------------------------------------------------------
 
 
-def _kernel(flat: FlatOutput, consts: _VehicleConstants) -> np.ndarray:
-    """The output rows (12, N) for N samples: w^2, -w^2, u1/m, -u1/m, |Omega|^2, -cos(tilt).
+def _nonzero(x: float | np.ndarray) -> bool:
+    """True if any element of x is nonzero (NaN counts as nonzero)."""
+    return bool(np.count_nonzero(x)) if isinstance(x, np.ndarray) else x != 0.0
 
-    The algebra is eq. (9-24) in the heading frame C (module docstring), with n = u1/m,
-    rho = |c2 x (r'' + g a3)|, beta = b / rho, T' = u1'/m:
 
-    * ``Omega1 = (b (a jx + c jz) - rho^2 jy) / (n^2 rho)``, ``Omega2 = (c jx - a jz) / (n rho)``
-      (eq. 18-19), ``Omega3 = beta Omega2 + psi' c n / rho^2`` (eq. 21, vector form);
-    * ``Omega1' = Omega2 Omega3 - (b2 . s) / n - 2 (T'/n) Omega1`` and
-      ``Omega2' = (b1 . s) / n - 2 (T'/n) Omega2 - Omega3 Omega1`` (eq. 22-23, s = snap);
-    * ``Omega3' = beta (Omega2' - Omega3 Omega1) - Omega1 Omega2
-      - 2 psi' (a / rho) (Omega2 + beta Omega3) + psi'' c n / rho^2`` (derivative of eq. 21).
+def _heading_frame(flat: FlatOutput):
+    """r'', r''', r'''' in the heading frame C of eq. (11), and the yaw terms.
 
-    These are split into the feature rows ``_F1 .. _W31`` so that every sum and constant
-    factor is absorbed by the fixed ``output_map``.
-    :func:`offboard.planner.flatness.flat_to_state` is the readable reference.
+    Returns ``(ax, ay, az, jx, jy, jz, sx, sy, sz, yaw_rate, yaw_acc)``: C-frame
+    components (x along c1, y along c2, z along a3), each (N,). The yaw terms are
+    ``None`` when psi' and psi'' are zero at every sample; with such a constant heading
+    the rotation into C is one matrix product per vector, and none at psi = 0.
     """
     acc = flat.acceleration_m_s2
     jerk = flat.jerk_m_s3
@@ -281,19 +277,60 @@ def _kernel(flat: FlatOutput, consts: _VehicleConstants) -> np.ndarray:
     psi = flat.yaw_rad
     dpsi = flat.yaw_rate_rad_s
     ddpsi = flat.yaw_acceleration_rad_s2
+    if not (_nonzero(dpsi) or _nonzero(ddpsi)):
+        if not isinstance(psi, np.ndarray) or psi.ndim == 0:
+            psi0 = float(psi)
+        elif np.count_nonzero(psi != psi[0]) == 0:
+            psi0 = float(psi[0])
+        else:  # the heading changes although its rate is zero: take it sample by sample
+            psi0 = None
+        if psi0 == 0.0:
+            return (acc[:, 0], acc[:, 1], acc[:, 2], jerk[:, 0], jerk[:, 1], jerk[:, 2],
+                    snap[:, 0], snap[:, 1], snap[:, 2], None, None)  # fmt: skip
+        if psi0 is not None:
+            # C^T v for every sample at once, as (3, N) arrays.
+            cpsi, spsi = math.cos(psi0), math.sin(psi0)
+            rz_t = np.array([[cpsi, spsi, 0.0], [-spsi, cpsi, 0.0], [0.0, 0.0, 1.0]])
+            acc, jerk, snap = rz_t @ acc.T, rz_t @ jerk.T, rz_t @ snap.T
+            return acc[0], acc[1], acc[2], jerk[0], jerk[1], jerk[2], snap[0], snap[1], snap[2], None, None
     cpsi = np.cos(psi)
     spsi = np.sin(psi)
+    ax, ay = acc[:, 0], acc[:, 1]
+    jx, jy = jerk[:, 0], jerk[:, 1]
+    sx, sy = snap[:, 0], snap[:, 1]
+    return (
+        cpsi * ax + spsi * ay, cpsi * ay - spsi * ax, acc[:, 2],
+        cpsi * jx + spsi * jy, cpsi * jy - spsi * jx, jerk[:, 2],
+        cpsi * sx + spsi * sy, cpsi * sy - spsi * sx, snap[:, 2],
+        dpsi, ddpsi,
+    )  # fmt: skip
 
-    # Thrust vector per unit mass, r'' + g a3, in C coordinates (eq. 9-10).
-    ax = acc[:, 0]
-    ay = acc[:, 1]
-    a = cpsi * ax + spsi * ay
-    b = cpsi * ay - spsi * ax
-    c = acc[:, 2] + consts.gravity_m_s2
+
+def _kernel(flat: FlatOutput, consts: _VehicleConstants) -> np.ndarray:
+    """The output rows (12, N) for N samples: w^2, -w^2, u1/m, -u1/m, |Omega|^2, -cos(tilt).
+
+    The algebra is eq. (9-24) in the heading frame C (module docstring), with
+    (a, b, c) = C^T (r'' + g a3), n = u1/m, rho = |c2 x (r'' + g a3)|, beta = b / rho,
+    T' = u1'/m, j = r''' and s = r'''' in C coordinates:
+
+    * ``Omega1 = (b (a jx + c jz) - rho^2 jy) / (n^2 rho)``, ``Omega2 = (c jx - a jz) / (n rho)``
+      (eq. 18-19), ``Omega3 = beta Omega2 + psi' c n / rho^2`` (eq. 21, vector form);
+    * ``Omega1' = Omega2 Omega3 - (b2 . s) / n - 2 (T'/n) Omega1`` and
+      ``Omega2' = (b1 . s) / n - 2 (T'/n) Omega2 - Omega3 Omega1`` (eq. 22-23);
+    * ``Omega3' = beta (Omega2' - Omega3 Omega1) - Omega1 Omega2
+      - 2 psi' (a / rho) (Omega2 + beta Omega3) + psi'' c n / rho^2`` (derivative of eq. 21).
+
+    These are split into the feature rows ``_F1 .. _W31`` so that every sum and constant
+    factor is absorbed by the fixed ``output_map``.
+    :func:`offboard.planner.flatness.flat_to_state` is the readable reference.
+    """
+    a, b, az, jx, jy, jz, sx, sy, sz, dpsi, ddpsi = _heading_frame(flat)
+    c = az + consts.gravity_m_s2
+
+    # eq. (9-11): thrust per unit mass n = u1/m, and rho = |c2 x (r'' + g a3)| <= n.
     rho_sq = a * a + c * c
-    n_sq = rho_sq + b * b
-    n = np.sqrt(n_sq)  # u1 / m
-    rho = np.sqrt(rho_sq)  # |c2 x (r'' + g a3)|, eq. (11); rho <= n
+    n = np.sqrt(rho_sq + b * b)
+    rho = np.sqrt(rho_sq)
     if np.minimum.reduce(rho) < _SINGULAR_M_S2:
         # b3 parallel to c2, or free fall (then also n = 0): floor the divisors.
         # In free fall every feature but n comes out 0 (tilt 0, no rates).
@@ -304,33 +341,24 @@ def _kernel(flat: FlatOutput, consts: _VehicleConstants) -> np.ndarray:
     else:
         n_div = n
         c_div = c
-    inv_n = 1.0 / n_div
-    inv_rho = 1.0 / rho
+    inv_n = np.reciprocal(n_div)
+    inv_rho = np.reciprocal(rho)
     inv_n_rho = inv_n * inv_rho
     inv_n2_rho = inv_n_rho * inv_n
     cos_tilt = c_div * inv_n  # b3 . a3
-
-    # Jerk and snap in C coordinates.
-    jx0 = jerk[:, 0]
-    jy0 = jerk[:, 1]
-    jz = jerk[:, 2]
-    sx0 = snap[:, 0]
-    sy0 = snap[:, 1]
-    sz = snap[:, 2]
-    jx = cpsi * jx0 + spsi * jy0
-    jy = cpsi * jy0 - spsi * jx0
-    sx = cpsi * sx0 + spsi * sy0
-    sy = cpsi * sy0 - spsi * sx0
 
     # eq. (16, 18, 19): T'/n and the first two body rates.
     p = a * jx + c * jz
     thrust_rate_n = (p + b * jy) * (inv_n * inv_n)
     w1 = (b * p - rho_sq * jy) * inv_n2_rho
     w2 = (c * jx - a * jz) * inv_n_rho
-    # eq. (21), vector form.
     beta = b * inv_rho
-    cn_rho_sq = c * n_div * (inv_rho * inv_rho)
-    w3 = w2 * beta + dpsi * cn_rho_sq
+    # eq. (21), vector form.
+    if dpsi is None:
+        w3 = w2 * beta
+    else:
+        cn_rho_sq = c * n_div * (inv_rho * inv_rho)
+        w3 = w2 * beta + dpsi * cn_rho_sq
     w3w1 = w3 * w1
 
     # eq. (22-23): snap along b1 and b2, divided by n.
@@ -338,6 +366,11 @@ def _kernel(flat: FlatOutput, consts: _VehicleConstants) -> np.ndarray:
     snap_b2_n = (rho_sq * sy - b * (a * sx + c * sz)) * inv_n2_rho
     two_thrust_rate_n = thrust_rate_n + thrust_rate_n
     x = snap_b1_n - two_thrust_rate_n * w2 - (w3w1 + w3w1)  # Omega2' - Omega3 Omega1
+    if dpsi is None:
+        yaw_rate_term = yaw_acc_term = np.zeros(n.shape[0])
+    else:
+        yaw_rate_term = dpsi * (a * inv_rho) * (w2 + w3 * beta)
+        yaw_acc_term = ddpsi * cn_rho_sq
     features = np.array(
         (
             n,
@@ -346,8 +379,8 @@ def _kernel(flat: FlatOutput, consts: _VehicleConstants) -> np.ndarray:
             thrust_rate_n * w1,  # _F2
             x,  # _X
             beta * x,  # _BETA_X
-            dpsi * (a * inv_rho) * (w2 + w3 * beta),  # _Y
-            ddpsi * cn_rho_sq,  # _Z
+            yaw_rate_term,  # _Y
+            yaw_acc_term,  # _Z
             w1 * w1,
             w2 * w2,
             w3 * w3,

@@ -361,13 +361,34 @@ def tilted_inertia_vehicle():
 VEHICLE_CASES = [HB, VEHICLES["px4_250"], tilted_inertia_vehicle()]
 
 
-@settings(derandomize=True, max_examples=80, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.sampled_from(range(len(VEHICLE_CASES))))
-def test_agrees_with_flat_to_state(seed, vehicle_index):
-    """GIVEN random trajectories (feasible and not) WHEN checked THEN the verdict, every extreme and
-    every first violation agree with limits applied by hand to flat_to_state's FlatState."""
+def with_heading(flat: FlatOutput, mode: str) -> FlatOutput:
+    """The same positions with a different heading: the kernel has a path for each of these."""
+    n = len(flat.t_s)
+    if mode == "varying":
+        return flat
+    if mode == "zero":
+        return dataclasses.replace(flat, yaw_rad=np.zeros(n), yaw_rate_rad_s=np.zeros(n), yaw_acceleration_rad_s2=np.zeros(n))
+    if mode == "constant":
+        return dataclasses.replace(flat, yaw_rad=np.full(n, 2.1), yaw_rate_rad_s=np.zeros(n), yaw_acceleration_rad_s2=np.zeros(n))
+    if mode == "scalar":
+        return dataclasses.replace(flat, yaw_rad=-1.3, yaw_rate_rad_s=0.0, yaw_acceleration_rad_s2=0.0)
+    if mode == "steps":  # inconsistent but possible input: yaw changes while its rate is zero
+        return dataclasses.replace(flat, yaw_rate_rad_s=np.zeros(n), yaw_acceleration_rad_s2=np.zeros(n))
+    raise ValueError(mode)
+
+
+@settings(derandomize=True, max_examples=150, deadline=None)
+@given(
+    st.integers(0, 2**32 - 1),
+    st.sampled_from(range(len(VEHICLE_CASES))),
+    st.sampled_from(["varying", "zero", "constant", "scalar", "steps"]),
+)
+def test_agrees_with_flat_to_state(seed, vehicle_index, heading):
+    """GIVEN random trajectories (feasible and not; with varying, zero, constant or stepping heading)
+    WHEN checked THEN the verdict, every extreme and every first violation agree with limits
+    applied by hand to flat_to_state's FlatState."""
     v = VEHICLE_CASES[vehicle_index]
-    flat = random_trajectory(seed)
+    flat = with_heading(random_trajectory(seed), heading)
     report = check_feasibility(flat, v)
     state = flat_to_state(flat, v)
     lim = FeasibilityLimits.from_vehicle(v)
