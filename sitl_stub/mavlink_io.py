@@ -39,6 +39,7 @@ __all__ = [
     "decode_attitude_target",
     "decode_odometry",
     "load_signing_key",
+    "statustext_messages",
     "time_boot_ms",
     "mavlink2",
 ]
@@ -424,6 +425,21 @@ MESSAGE_NAMES_BY_ID = {
     mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION: "AUTOPILOT_VERSION",
     mavlink2.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: "GLOBAL_POSITION_INT",
 }
+
+
+_statustext_id = 0
+
+
+def statustext_messages(mav: mavlink2.MAVLink, severity: int, text: str) -> list:
+    """STATUSTEXT messages for ``text``: one if it fits in 50 bytes, else 50-byte chunks sharing an ``id``
+    with ``chunk_seq`` 0, 1, ... (the MAVLink 2 convention PX4 follows)."""
+    global _statustext_id
+    data = text.encode("utf-8", errors="replace")
+    if len(data) <= 50:
+        return [mav.statustext_encode(severity, data, 0, 0)]
+    _statustext_id = _statustext_id % 65535 + 1
+    chunks = [data[i : i + 50] for i in range(0, len(data), 50)]
+    return [mav.statustext_encode(severity, c, _statustext_id, k) for k, c in enumerate(chunks)]
 
 
 def decode_command(msg) -> CommandLong:

@@ -86,6 +86,7 @@ from sitl_stub.mavlink_io import (
     encode_telemetry,
     load_signing_key,
     mavlink2,
+    statustext_messages,
     time_boot_ms,
 )
 
@@ -280,6 +281,9 @@ class VehicleSim:
                     if msg.target_system not in (0, ap.params.system_id):
                         continue
                     self._param(ls, msg)
+                elif kind == "TIMESYNC":
+                    if msg.tc1 == 0:  # a request: answer with our (simulated) clock, as PX4 does with its own
+                        ls.link.send(ls.link.mav.timesync_encode(int(round(t_s * 1e9)), msg.ts1))
                 elif kind == "PING":
                     if msg.target_system == 0:
                         ls.link.send(
@@ -300,10 +304,11 @@ class VehicleSim:
         err = float(np.linalg.norm(odom.position_ned_m - truth_ned))
         if err > self.VISION_MISMATCH_M and t_s >= self._vision_warn_next_s:
             self._vision_warn_next_s = t_s + 5.0
-            text = StatusText(4, f"Vision pos off by {err:.2f} m: frame? (NED, world)")
+            text = StatusText(4, f"Vision position {err:.2f} m from the vehicle: check the frame (world NED)")
             self.statustexts.append(text)
             for ls in self.links:
-                ls.link.send(ls.link.mav.statustext_encode(text.severity, text.text.encode()[:50], 0, 0))
+                for m in statustext_messages(ls.link.mav, text.severity, text.text):
+                    ls.link.send(m)
 
     def _param(self, ls: _LinkState, msg) -> None:
         """The parameter protocol for the autopilot's PX4 parameters (bytewise encoding, as PX4)."""
@@ -349,7 +354,8 @@ class VehicleSim:
             elif isinstance(item, StatusText):
                 self.statustexts.append(item)
                 for ls in self.links:
-                    ls.link.send(ls.link.mav.statustext_encode(item.severity, item.text.encode()[:50], 0, 0))
+                    for m in statustext_messages(ls.link.mav, item.severity, item.text):
+                        ls.link.send(m)
             elif isinstance(item, MessageRequest):
                 ls = origin or self.links[0]
                 name = MESSAGE_NAMES_BY_ID.get(item.message_id)

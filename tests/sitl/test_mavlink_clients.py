@@ -68,7 +68,21 @@ def test_offboard_denied_without_setpoints_over_udp(stub_inprocess, mav_client, 
     assert conn.wait_heartbeat(timeout=10) is not None
     ack = mav.command(conn, 176, 1, 6)
     assert ack is not None and ack.result == mavlink2.MAV_RESULT_TEMPORARILY_REJECTED
-    assert mav.recv(conn, "STATUSTEXT", 5, lambda m: "Offboard" in m.text) is not None
+    first = mav.recv(conn, "STATUSTEXT", 5, lambda m: "Offboard" in m.text)
+    assert first is not None and first.id != 0 and first.chunk_seq == 0  # long text: chunked, MAVLink 2 style
+    second = mav.recv(conn, "STATUSTEXT", 5, lambda m: m.id == first.id)
+    assert second.chunk_seq == 1 and "offboard signal" in first.text + second.text
+
+
+def test_timesync_is_answered_with_simulated_time(stub_inprocess, mav_client, mav):
+    """GIVEN the stub WHEN a TIMESYNC request (tc1 = 0) arrives THEN the answer echoes ts1 and carries the
+    simulated time in ns."""
+    conn, port = mav_client()
+    stub = stub_inprocess(port, "--speed", "4")
+    assert conn.wait_heartbeat(timeout=10) is not None
+    conn.mav.timesync_send(0, 123456789)
+    ts = mav.recv(conn, "TIMESYNC", 5, lambda m: m.ts1 == 123456789)
+    assert ts is not None and 0 < ts.tc1 <= stub.sim.t_s * 1e9 + 1e9
 
 
 # --- every command's ACK over the wire -----------------------------------------------------------
@@ -169,8 +183,8 @@ def test_vision_odometry_in_the_wrong_frame_is_flagged(stub_inprocess, mav_clien
         return False
 
     st = mav.recv(conn, ["STATUSTEXT", "ATTITUDE_QUATERNION"], 10,
-                  lambda m: send_bad(m) if m.get_type() != "STATUSTEXT" else "frame" in m.text)  # fmt: skip
-    assert st is not None and "1.00 m" in st.text
+                  lambda m: send_bad(m) if m.get_type() != "STATUSTEXT" else "Vision position" in m.text)  # fmt: skip
+    assert st is not None and "1.00 m" in st.text and st.chunk_seq == 0
 
 
 def test_vision_odometry_sets_and_clears_health(stub_inprocess, mav_client, mav):
