@@ -21,7 +21,9 @@ map column by column in the heading frame C of eq. (11), where with
 so every dot product of eq. (16-23) is a short polynomial in a, b, c and the
 C-frame jerk and snap. The rotor speeds are then one matrix product: ``w^2`` is
 linear in ``[u1/m, Omega', Omega_i Omega_j]`` (eq. 24 and 3), with a coefficient
-matrix computed once per vehicle.
+matrix computed once per vehicle. A held heading (psi' = psi'' = 0 at every sample,
+the usual case for perching and grasping) skips the yaw terms, and at psi = 0 the
+rotation into C too.
 
 Singular samples never raise here. Free fall (``r'' = -g a3``) is reported as a
 thrust violation (``u1 = 0 < eps``); at b3 parallel to c2 (eq. 11) the body rates
@@ -409,13 +411,19 @@ def check_feasibility(
 
     Returns:
         The verdict, the first violation of each quantity and the extremes seen. A
-        non-finite sample violates every quantity it makes NaN; it never raises.
+        non-finite sample violates every quantity it makes NaN; singular samples
+        (free fall, b3 along c2) are reported, never raised.
+
+    Raises:
+        ValueError: if ``flat`` holds no samples.
     """
     consts = _constants_for(vehicle)
     if limits is None:
         limits = consts.limits
     if np.ndim(flat.acceleration_m_s2) != 2:
         flat = _as_batch(flat)
+    if flat.acceleration_m_s2.shape[0] == 0:
+        raise ValueError("check_feasibility: flat holds no samples")
     out = _kernel(flat, consts)
     (
         max_w_sq_1, max_w_sq_2, max_w_sq_3, max_w_sq_4,

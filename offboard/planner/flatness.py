@@ -15,6 +15,10 @@ differentiating that identity gives ``Omega3 (b2.c2) = Omega2 (b3.c2) + psi' (b1
 With ``b2.c2 = cos(roll)`` this is eq. (21) exactly, and it extends to the angular
 acceleration without trigonometric derivatives.
 
+The inverse, :func:`state_to_flat`, recovers r'' .. r'''' and psi, psi', psi'' from
+r, r', R, Omega, Omega', u1, u1', u1'' (eq. 4, 15, 22 solved for the derivatives of
+r, and the same eq. (21) identity solved for the yaw terms).
+
 Everything is vectorized over a leading time axis: pass ``(N, 3)`` vectors and
 ``(N,)`` yaws, get ``(N, ...)`` results. Pure math: no I/O, no clock.
 

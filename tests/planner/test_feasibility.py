@@ -416,3 +416,10 @@ def test_agrees_with_flat_to_state(seed, vehicle_index, heading):
     assert got == expected
     assert report.feasible == (not expected)
     assert isinstance(report, FeasibilityReport)
+
+
+def test_no_samples_is_an_error():
+    """GIVEN a FlatOutput with zero samples WHEN checked THEN ValueError says so (not a numpy reduction error)."""
+    z = np.zeros((0, 3))
+    with pytest.raises(ValueError, match="no samples"):
+        check_feasibility(FlatOutput(np.zeros(0), z, z, z, z, z, np.zeros(0)), HB)
