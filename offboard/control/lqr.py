@@ -142,6 +142,11 @@ def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.n
     return np.linalg.solve(R, B.T @ P)
 
 
+# Non-zero columns of each row of the full-state K when the model decouples:
+# u1 <- (z, vz); u2 <- (y, vy, roll, wx); u3 <- (x, vx, pitch, wy); u4 <- (yaw, wz).
+_BLOCKS = ((2, 5), (1, 4, 6, 9), (0, 3, 7, 10), (8, 11))
+
+
 def _heading_errors(ex, ey, ez, evx, evy, evz, cpsi, spsi):
     """World errors rotated into the heading frame C: ``Rz(-psi) e``."""
     return (
@@ -226,6 +231,11 @@ class LQRFullStateController:
     ``q_des`` is the flat state of the reference (eq. 9-21); ``u_ff`` its inputs
     (eq. 10, 24), which at hover is eq. (48)'s ``[m g, 0, 0, 0]``. Angle errors
     are wrapped (roll and yaw into [-pi, pi)). Thrust is kept in ``[eps, max]``.
+
+    Attributes:
+        K: the gain, (4, 12).
+        block_gains: the non-zero entries of K per row when the model decouples into
+            the z, y-roll, x-pitch and yaw loops (diagonal J), else ``None`` (dense path).
     """
 
     name = "lqr_full"
@@ -239,6 +249,13 @@ class LQRFullStateController:
         Q, R = full_state_weights(vehicle, gains)
         self.K = lqr_gain(A, B, Q, R)  # (4, 12)
         self._K = tuple(tuple(row) for row in self.K.tolist())
+        # With a diagonal J and diagonal weights the model splits into four independent loops
+        # (z; y-roll; x-pitch; yaw), and so does K: then 12 products replace 48.
+        mask = np.zeros((4, 12), dtype=bool)
+        for row, cols in enumerate(_BLOCKS):
+            mask[row, list(cols)] = True
+        small = np.abs(self.K[~mask]).max() <= 1e-9 * np.abs(self.K).max()
+        self.block_gains = tuple(tuple(self.K[r, list(c)].tolist()) for r, c in enumerate(_BLOCKS)) if small else None
         self._J = tuple(tuple(row) for row in np.asarray(vehicle.inertia_kg_m2, dtype=float).tolist())
         self._m = vehicle.mass_kg
         self._g = vehicle.gravity_m_s2
@@ -293,11 +310,21 @@ class LQRFullStateController:
             rw2 - w2,
             rw3 - w3,
         )
-        du = [
-            k0 * e[0] + k1 * e[1] + k2 * e[2] + k3 * e[3] + k4 * e[4] + k5 * e[5]
-            + k6 * e[6] + k7 * e[7] + k8 * e[8] + k9 * e[9] + k10 * e[10] + k11 * e[11]
-            for (k0, k1, k2, k3, k4, k5, k6, k7, k8, k9, k10, k11) in self._K
-        ]  # fmt: skip
+        blocks = self.block_gains
+        if blocks is not None:
+            (a2, a5), (b1, b4, b6, b9), (c0, c3, c7, c10), (d8, d11) = blocks
+            du = (
+                a2 * e[2] + a5 * e[5],
+                b1 * e[1] + b4 * e[4] + b6 * e[6] + b9 * e[9],
+                c0 * e[0] + c3 * e[3] + c7 * e[7] + c10 * e[10],
+                d8 * e[8] + d11 * e[11],
+            )
+        else:
+            du = [
+                k0 * e[0] + k1 * e[1] + k2 * e[2] + k3 * e[3] + k4 * e[4] + k5 * e[5]
+                + k6 * e[6] + k7 * e[7] + k8 * e[8] + k9 * e[9] + k10 * e[10] + k11 * e[11]
+                for (k0, k1, k2, k3, k4, k5, k6, k7, k8, k9, k10, k11) in self._K
+            ]  # fmt: skip
         u1 = m * tn + du[0]
         u1 = self._tmin if u1 < self._tmin else self._tmax if u1 > self._tmax else u1
         # eq. (24) feed-forward: J Omega_d' + Omega_d x J Omega_d.

@@ -216,3 +216,19 @@ def test_attitude_lqr_wraps_yaw_across_pi():
     sp = AttitudeThrust(quat_from_euler_zyx(0.0, 0.0, math.radians(179)), z, z, 5.0, 0.3)
     m = c.update(0.0, quat_from_euler_zyx(0.0, 0.0, math.radians(-179)), z, sp)
     assert m[2] == pytest.approx(c.K[2, 2] * math.radians(-2.0), rel=1e-6)
+
+
+def test_full_state_lqr_block_form_equals_the_dense_gain():
+    """GIVEN the full-state LQR (diagonal J: the fast block path) WHEN compared with K @ e on random errors THEN equal."""
+    from offboard.control.lqr import LQRFullStateController
+    from tests.control.helpers import random_reference, random_state
+
+    v, g = vehicle_and_gains("px4_250")
+    c = LQRFullStateController(v, g)
+    assert c.block_gains is not None
+    dense = LQRFullStateController(v, g)
+    dense.block_gains = None
+    rng = np.random.default_rng(8)
+    for _ in range(50):
+        s, r = random_state(rng), random_reference(rng)
+        np.testing.assert_allclose(c.update(0.0, s, r).moments_flu_n_m, dense.update(0.0, s, r).moments_flu_n_m, atol=1e-9)
