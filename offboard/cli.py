@@ -54,12 +54,12 @@ def _violation_dict(v) -> dict[str, Any]:
 
 def _plan_report(spec: dict[str, Any], method: str, samples: int) -> tuple[Any, dict[str, Any]]:
     """Plan, time the solve, check feasibility; return the trajectory and the JSON report."""
-    from offboard.config import load_vehicle
     from offboard.planner import parse_spec, plan
     from offboard.planner.feasibility import check_feasibility
+    from offboard.planner.osqp_qp import vehicle_of
 
     problem = parse_spec(spec)
-    vehicle = load_vehicle(problem.vehicle)
+    vehicle = vehicle_of(problem)
     start = time.perf_counter()
     traj = plan(problem, method)
     solve_time_s = time.perf_counter() - start

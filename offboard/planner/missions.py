@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from offboard.config import VehicleParams, load_vehicle
+from offboard.config import VehicleParams
 from offboard.planner.spec import PlanError, parse_spec
 from offboard.planner.trajectory import Trajectory
 from offboard.types import FlatOutput
@@ -166,10 +166,11 @@ def plan_mission(spec: dict[str, Any], method: str = "euler-lagrange", vehicle: 
     stretched to the shortest feasible duration (:func:`.timing.shortest_feasible_duration`).
     """
     from offboard.planner import solve
+    from offboard.planner.osqp_qp import vehicle_of
     from offboard.planner.timing import shortest_feasible_duration
 
     problem = parse_spec(spec)
-    vehicle = vehicle or load_vehicle(problem.vehicle)
+    vehicle = vehicle or vehicle_of(problem)
     if method == "osqp":
         traj = solve(problem, method)
         if not traj.limit_violations:

@@ -32,7 +32,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from offboard.config import load_vehicle
+from offboard.config import ConfigError, VehicleParams, load_vehicle
 from offboard.planner.polynomial import basis_row
 from offboard.planner.qp import EqualityQP, QPError, null_space_form, solve_equality_qp
 from offboard.planner.spec import PlanError, PlanningProblem
@@ -88,7 +88,7 @@ def solve_osqp(problem: PlanningProblem) -> Trajectory:
     durations = np.diff(times)
     pos_qp, yaw_qp = equality_qps(problem, durations)
     lim = problem.limits
-    vehicle = load_vehicle(problem.vehicle) if lim.thrust else None
+    vehicle = vehicle_of(problem) if lim.thrust else None
     _check_pins_against_limits(problem, vehicle)
 
     nvar = pos_qp.n_vars
@@ -130,23 +130,51 @@ def solve_osqp(problem: PlanningProblem) -> Trajectory:
     # Eliminate the equalities (x = x_p + Z w, the null-space form of .qp) so that
     # OSQP sees a positive definite P and only the inequalities: it converges in
     # far fewer iterations than with equality rows, and pins hold exactly.
-    x_p, Z, Hr = null_space_form(pos_qp)
-    nz = Z.shape[1]
+    try:
+        x_p, Z, Hr = null_space_form(pos_qp)
+    except QPError as e:
+        raise PlanError(f"waypoints: {e}") from None
     A_ineq = sp.vstack(rows_a[1:], format="csr") if len(rows_a) > 1 else sp.csr_matrix((0, 3 * nvar))
+    lower = np.concatenate(lo[1:]) if len(lo) > 1 else np.zeros(0)
+    upper = np.concatenate(hi[1:]) if len(hi) > 1 else np.zeros(0)
+    if Z.shape[1] == 0:
+        # The pins leave no freedom: the only candidate is x_p; it meets the limits or nothing does.
+        x, iterations = x_p, 0
+        Ax = A_ineq @ x_p.T.ravel()
+        if np.any(Ax < lower - 1e-9) or np.any(Ax > upper + 1e-9):
+            raise PlanError(
+                "limits: infeasible: the waypoints fix the trajectory completely and it breaks the limits "
+                f"({_describe_limits(problem)}); loosen them or lengthen the segment times"
+            )
+    else:
+        x, iterations = _solve_reduced(problem, pos_qp, x_p, Z, Hr, A_ineq, lower, upper)
+    cost = np.einsum("im,i,im->m", x, pos_qp.weights, x)
+    try:
+        xy, ycost = solve_equality_qp(yaw_qp)
+    except QPError as e:
+        raise PlanError(f"waypoints: {e}") from None
+    traj = Trajectory(
+        times, pos_qp.to_coefficients(x), yaw_qp.to_coefficients(xy)[..., 0],
+        cost=float(cost.sum()), yaw_cost=float(ycost[0]), method="osqp",
+    )
+    traj.limit_violations = _dense_check(traj, problem, vehicle, n_samples)
+    traj.osqp_iterations = iterations
+    return traj
+
+
+def _solve_reduced(problem, pos_qp, x_p, Z, Hr, A_ineq, lower, upper) -> tuple[np.ndarray, int]:
+    """OSQP on the null-space unknowns w (x = x_p + Z w, all three axes stacked)."""
+    nz = Z.shape[1]
     Zb = np.kron(np.eye(3), Z)
     A = sp.csc_matrix(A_ineq @ Zb)
     xp_all = x_p.T.ravel()
     offset = A_ineq @ xp_all
+    lower, upper = lower - offset, upper - offset
     P = sp.csc_matrix(np.triu(np.kron(np.eye(3), 2.0 * Hr)))
     q = 2.0 * (Zb.T @ (np.tile(pos_qp.weights, 3) * xp_all))
     w0 = -np.linalg.solve(np.kron(np.eye(3), Hr), 0.5 * q)  # the equality-QP optimum: warm start
     solver = osqp.OSQP()
-    lower = np.concatenate(lo[1:]) - offset if len(lo) > 1 else np.zeros(0)
-    upper = np.concatenate(hi[1:]) - offset if len(hi) > 1 else np.zeros(0)
-    solver.setup(
-        P, q, A, lower, upper,
-        verbose=False, eps_abs=1e-6, eps_rel=1e-6, polishing=False, max_iter=20000,
-    )
+    solver.setup(P, q, A, lower, upper, verbose=False, eps_abs=1e-6, eps_rel=1e-6, polishing=False, max_iter=20000)
     solver.warm_start(x=w0)
     res = solver.solve(raise_error=False)
     status = res.info.status_val
@@ -158,19 +186,15 @@ def solve_osqp(problem: PlanningProblem) -> Trajectory:
     if status not in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE):
         raise PlanError(f"limits: OSQP did not converge ({res.info.status})")
     w = _polish(2.0 * sp.block_diag([Hr] * 3).toarray(), q, A, lower, upper, res.x, res.y)
-    x = x_p + Z @ w.reshape(3, nz).T
-    cost = np.einsum("im,i,im->m", x, pos_qp.weights, x)
+    return x_p + Z @ w.reshape(3, nz).T, int(res.info.iter)
+
+
+def vehicle_of(problem: PlanningProblem) -> VehicleParams:
+    """The problem's vehicle; a missing or bad vehicle file is a PlanError naming ``vehicle``."""
     try:
-        xy, ycost = solve_equality_qp(yaw_qp)
-    except QPError as e:
-        raise PlanError(f"waypoints: {e}") from None
-    traj = Trajectory(
-        times, pos_qp.to_coefficients(x), yaw_qp.to_coefficients(xy)[..., 0],
-        cost=float(cost.sum()), yaw_cost=float(ycost[0]), method="osqp",
-    )
-    traj.limit_violations = _dense_check(traj, problem, vehicle, n_samples)
-    traj.osqp_iterations = int(res.info.iter)
-    return traj
+        return load_vehicle(problem.vehicle)
+    except ConfigError as e:
+        raise PlanError(f"vehicle: {e}") from None
 
 
 def _polish(P: np.ndarray, q: np.ndarray, A: sp.csc_matrix, lower: np.ndarray, upper: np.ndarray, w: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -230,12 +230,12 @@ def _num(d: dict, key: str, where: str, *, lo: float | None = None, positive: bo
     return float(x)
 
 
-def _int(d: dict, key: str, default: int, lo: int, hi: int) -> int:
+def _int(d: dict, key: str, default: int, lo: int, hi: int, where: str = "") -> int:
     if key not in d:
         return default
     x = d[key]
     if isinstance(x, bool) or not isinstance(x, int) or not lo <= x <= hi:
-        raise PlanError(f"{key}: expected an integer in [{lo}, {hi}], got {x!r}")
+        raise PlanError(f"{where}{key}: expected an integer in [{lo}, {hi}], got {x!r}")
     return x
 
 
@@ -339,7 +339,7 @@ def parse_spec(spec: dict[str, Any] | PlanningProblem) -> PlanningProblem:
         position_min_m=pmin,
         position_max_m=pmax,
         thrust=thrust,
-        samples_per_segment=_int(lim, "samples_per_segment", 12, 2, 200),
+        samples_per_segment=_int(lim, "samples_per_segment", 12, 2, 200, "limits."),
     )
     vehicle = spec.get("vehicle", "hummingbird")
     if not isinstance(vehicle, str):
@@ -347,6 +347,9 @@ def parse_spec(spec: dict[str, Any] | PlanningProblem) -> PlanningProblem:
     ta = spec.get("time_allocation", {})
     if not isinstance(ta, dict):
         raise PlanError("time_allocation: expected a table/object")
+    unknown = sorted(set(ta) - {"weight", "min_segment_s"})
+    if unknown:
+        raise PlanError(f"time_allocation.{unknown[0]}: unknown key (known: min_segment_s, weight)")
     alloc = TimeAllocation(
         weight=_num(ta, "weight", "time_allocation.", positive=True) if "weight" in ta else 10.0,
         min_segment_s=_num(ta, "min_segment_s", "time_allocation.", positive=True) if "min_segment_s" in ta else 0.05,
