@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from offboard.bench.harness import Timing, machine, measure, pin_to_one_core, update_docs_section
+from offboard.bench.harness import machine, measure, pin_to_one_core, update_docs_section
 from offboard.config import load_vehicle
 from offboard.control.base import CONTROLLER_NAMES, make_controller
 from offboard.control.se3 import attitude_moments

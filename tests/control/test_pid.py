@@ -10,7 +10,7 @@ import pytest
 
 from offboard.control.pid import PIDAttitudeController, PIDController
 from offboard.frames import quat_from_euler_zyx
-from offboard.types import AttitudeThrust, FlatOutput, VehicleState
+from offboard.types import AttitudeThrust, FlatOutput
 from tests.control.helpers import hover_state, vehicle_and_gains
 
 
