@@ -203,6 +203,7 @@ class _VehicleConstants:
     gravity_m_s2: float
     mass_kg: float
     output_map: np.ndarray
+    output_map_held_heading: np.ndarray  # the same without the yaw-rate columns _Y, _Z
 
 
 def _vehicle_constants(vehicle: VehicleParams) -> _VehicleConstants:
@@ -241,6 +242,7 @@ def _vehicle_constants(vehicle: VehicleParams) -> _VehicleConstants:
         gravity_m_s2=vehicle.gravity_m_s2,
         mass_kg=vehicle.mass_kg,
         output_map=output_map,
+        output_map_held_heading=np.delete(output_map, [_Y, _Z], axis=1),
     )
 
 
@@ -280,7 +282,9 @@ def _heading_frame(flat: FlatOutput):
     dpsi = flat.yaw_rate_rad_s
     ddpsi = flat.yaw_acceleration_rad_s2
     if not (_nonzero(dpsi) or _nonzero(ddpsi)):
-        if not isinstance(psi, np.ndarray) or psi.ndim == 0:
+        if not _nonzero(psi):
+            psi0 = 0.0
+        elif not isinstance(psi, np.ndarray) or psi.ndim == 0:
             psi0 = float(psi)
         elif np.count_nonzero(psi != psi[0]) == 0:
             psi0 = float(psi[0])
@@ -368,30 +372,14 @@ def _kernel(flat: FlatOutput, consts: _VehicleConstants) -> np.ndarray:
     snap_b2_n = (rho_sq * sy - b * (a * sx + c * sz)) * inv_n2_rho
     two_thrust_rate_n = thrust_rate_n + thrust_rate_n
     x = snap_b1_n - two_thrust_rate_n * w2 - (w3w1 + w3w1)  # Omega2' - Omega3 Omega1
+    # Feature rows in the order _N .. _W31; a held heading has no _Y, _Z rows.
+    first = (n, cos_tilt, snap_b2_n, thrust_rate_n * w1, x, beta * x)
+    products = (w1 * w1, w2 * w2, w3 * w3, w1 * w2, w2 * w3, w3w1)
     if dpsi is None:
-        yaw_rate_term = yaw_acc_term = np.zeros(n.shape[0])
-    else:
-        yaw_rate_term = dpsi * (a * inv_rho) * (w2 + w3 * beta)
-        yaw_acc_term = ddpsi * cn_rho_sq
-    features = np.array(
-        (
-            n,
-            cos_tilt,
-            snap_b2_n,  # _F1
-            thrust_rate_n * w1,  # _F2
-            x,  # _X
-            beta * x,  # _BETA_X
-            yaw_rate_term,  # _Y
-            yaw_acc_term,  # _Z
-            w1 * w1,
-            w2 * w2,
-            w3 * w3,
-            w1 * w2,
-            w2 * w3,
-            w3w1,
-        )
-    )
-    return consts.output_map @ features
+        return consts.output_map_held_heading @ np.array(first + products)
+    yaw_rate_term = dpsi * (a * inv_rho) * (w2 + w3 * beta)  # _Y
+    yaw_acc_term = ddpsi * cn_rho_sq  # _Z
+    return consts.output_map @ np.array(first + (yaw_rate_term, yaw_acc_term) + products)
 
 
 def check_feasibility(
