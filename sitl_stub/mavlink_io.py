@@ -180,6 +180,7 @@ class MessageScheduler:
         for name, hz in self.default_rates_hz.items():
             self._interval_s[name] = 1.0 / hz if hz > 0 else None
             self._next_s[name] = 0.0
+        self._earliest_s = 0.0  # no message is due before this
 
     def known(self, name: str) -> bool:
         return name in self.default_rates_hz
@@ -199,10 +200,14 @@ class MessageScheduler:
         iv = self._interval_s[name]
         # align to the interval's grid of simulated time, so a 10 ms stream falls on every 10 ms tick
         self._next_s[name] = t_s if iv is None else math.ceil(t_s / iv - 1e-6) * iv
+        self._earliest_s = min(self._earliest_s, self._next_s[name])
 
     def due(self, t_s: float) -> list[str]:
         """Names whose next send time has come; each is rescheduled one interval later."""
+        if t_s + 1e-6 < self._earliest_s:
+            return []
         out = []
+        earliest = math.inf
         for name, iv in self._interval_s.items():
             if iv is None:
                 continue
@@ -211,7 +216,10 @@ class MessageScheduler:
                 out.append(name)
                 # keep the phase, but never queue a burst after a pause
                 nxt += iv
-                self._next_s[name] = nxt if nxt > t_s + 1e-6 else math.ceil(t_s / iv + 1e-6) * iv
+                nxt = nxt if nxt > t_s + 1e-6 else math.ceil(t_s / iv + 1e-6) * iv
+                self._next_s[name] = nxt
+            earliest = min(earliest, nxt)
+        self._earliest_s = earliest
         return out
 
 

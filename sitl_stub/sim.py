@@ -240,7 +240,11 @@ class VehicleSim:
         self.autopilot = autopilot
         self.inner = inner
         self.thrust_model = thrust_model
-        self.links = [_LinkState(link, MessageScheduler(rates_hz)) for link in links]
+        # PX4's GCS link ("normal" mode) streams less than the onboard one: here at most 10 Hz per message
+        self.links = [
+            _LinkState(link, MessageScheduler(rates_hz if i == 0 else {k: min(v, 10.0) for k, v in rates_hz.items()}))
+            for i, link in enumerate(links)
+        ]
         self.mocap = mocap
         self.last_setpoint_wall_s: float | None = None
         self.last_setpoint_ms: int = -1
