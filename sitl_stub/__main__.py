@@ -30,6 +30,12 @@ def build_parser() -> argparse.ArgumentParser:
         prog="python -m sitl_stub",
         description="PX4-like SITL stub: MAVLink autopilot, quadrotor physics and Zenoh mocap.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        epilog=(
+            "Lockstep contract: a mocap pose with capture time c is answered by a SET_ATTITUDE_TARGET whose "
+            "time_boot_ms >= round(1000 c) - 1; the stub steps on only once every streaming vehicle answered "
+            "(or after [sim] lockstep_answer_timeout_s wall, a missed deadline), and paces at --speed while no "
+            "client streams. time_boot_ms of all telemetry is simulated time. See sitl_stub/sim.py."
+        ),
     )
     ap.add_argument("--vehicle", default="hummingbird", help="vehicle config (name in configs/vehicles/ or path)")
     ap.add_argument("--config", default="default", help="stub config (name in configs/sitl/ or path)")

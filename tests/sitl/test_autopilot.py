@@ -526,3 +526,38 @@ def test_parameters_by_px4_name():
     assert not ap.set_param("MAV_SYS_ID", 7) and ap.param_value("MAV_SYS_ID") == 1
     assert not ap.set_param("NOT_A_PARAM", 1.0) and ap.param_value("NOT_A_PARAM") is None
     assert ap.set_param("COM_OBL_RC_ACT", 5.0) and ap.param_value("COM_OBL_RC_ACT") == 5
+
+
+# --- configuration ---------------------------------------------------------------------------------
+
+
+def test_default_sitl_config_loads_with_px4_defaults():
+    """GIVEN configs/sitl/default.toml WHEN loaded THEN the PX4 parameters have PX4's defaults where PX4
+    has them and the telemetry rates are the onboard ones."""
+    from sitl_stub.sim import load_sitl_config
+
+    c = load_sitl_config("default")
+    assert c.autopilot.COM_OF_LOSS_T == 1.0 and c.autopilot.COM_DISARM_LAND == 2.0
+    assert c.rates_hz["ATTITUDE_QUATERNION"] == 50.0 and c.rates_hz["HEARTBEAT"] == 1.0
+    assert c.inner_loop.law == "se3" and c.signing_key_file is None
+
+
+@pytest.mark.parametrize(
+    "text,key",
+    [
+        ("[autopilot]\nCOM_OF_LOSS_TT = 1.0\n", "autopilot.COM_OF_LOSS_TT"),
+        ("[autopilot]\nCOM_OF_LOSS_T = -1.0\n", "autopilot.COM_OF_LOSS_T"),
+        ("[inner_loop]\nlaw = 'lqr'\n", "inner_loop.law"),
+        ("[telemetry_rates_hz]\nGPS_RAW_INT = 5.0\n", "telemetry_rates_hz.GPS_RAW_INT"),
+        ("[sim]\nphysics_dt_s = 0.5\n", "sim.physics_dt_s"),
+    ],
+)
+def test_bad_sitl_config_names_the_key(tmp_path, text, key):
+    """GIVEN a stub config with a typo or an out-of-range value WHEN loaded THEN ConfigError names file and key."""
+    from offboard.config import ConfigError
+    from sitl_stub.sim import load_sitl_config
+
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        load_sitl_config(f)
