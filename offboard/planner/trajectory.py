@@ -10,6 +10,8 @@ times. Pure math, no I/O.
 
 from __future__ import annotations
 
+import bisect
+
 from dataclasses import dataclass, field
 from enum import IntEnum
 
@@ -99,13 +101,30 @@ class Trajectory:
         self.limit_violations: tuple = ()
 
     def _derivative_tables(self) -> tuple:
-        """Coefficients of each derivative, pre-multiplied by j!/(j-k)!, and T^-k."""
+        """Evaluation tables, built once on first use.
+
+        ``P[i, j, 3 k + d]`` is the coefficient of ``tau^j`` in the k-th time
+        derivative of position axis d on segment i, ``c[i, j + k, d] (j + k)!/j! T_i^-k``
+        (zero past the degree), so all five derivatives of all three axes come from
+        one product of the powers of tau with ``P[i]``. ``Y[i, j, k]`` is the same for
+        yaw (orders 0..2).
+        """
         if self._tables is None:
             deg, ydeg = self.degree, self.yaw_degree
-            pos = [self.position_coeffs[:, k:, :] * derivative_factors(deg, k)[k:, None] for k in range(5)]
-            yaw = [self.yaw_coeffs[:, k:] * derivative_factors(ydeg, k)[k:] for k in range(3)]
-            inv_T_pow = self.durations_s[:, None] ** -np.arange(5.0)
-            self._tables = (pos, yaw, inv_T_pow)
+            inv_T = 1.0 / self.durations_s
+            n = self.n_segments
+            P = np.zeros((n, 5, deg + 1, 3))
+            for k in range(min(5, deg + 1)):
+                P[:, k, : deg + 1 - k, :] = (
+                    self.position_coeffs[:, k:, :] * derivative_factors(deg, k)[k:, None] * (inv_T**k)[:, None, None]
+                )
+            Y = np.zeros((n, 3, ydeg + 1))
+            for k in range(min(3, ydeg + 1)):
+                Y[:, k, : ydeg + 1 - k] = self.yaw_coeffs[:, k:] * derivative_factors(ydeg, k)[k:] * (inv_T**k)[:, None]
+            exps = np.arange(max(deg, ydeg) + 1, dtype=float)
+            P = np.ascontiguousarray(P.transpose(0, 2, 1, 3).reshape(n, deg + 1, 15))
+            Y = np.ascontiguousarray(Y.transpose(0, 2, 1))
+            self._tables = (P, Y, exps, self.times_s.tolist())
         return self._tables
 
     @property
@@ -178,60 +197,49 @@ class Trajectory:
     def position_derivative(self, t_s, k: int) -> np.ndarray:
         """k-th time derivative (0..4) of position at ``t_s`` (scalar or (N,)), ENU, m/s^k.
 
-        Returns (3,) for a scalar time, (N, 3) for an array.
+        Returns (3,) for a scalar time, (N, 3) for an array. Not clamped: outside the
+        trajectory the end segments are extrapolated.
         """
+        P, _, exps, _ = self._derivative_tables()
         t = np.atleast_1d(np.asarray(t_s, dtype=float))
         seg, tau = self._locate(t)
-        pos, _, inv = self._derivative_tables()
-        out = self._eval(pos[k][seg], tau) * inv[seg, k][:, None]
+        powers = tau[:, None] ** exps[: self.degree + 1]
+        out = np.einsum("nj,njd->nd", powers, P[seg, :, 3 * k : 3 * k + 3])
         return out[0] if np.ndim(t_s) == 0 else out
 
     def yaw_derivative(self, t_s, k: int):
-        """k-th time derivative (0..2) of yaw at ``t_s``, rad/s^k (float or (N,))."""
+        """k-th time derivative (0..2) of yaw at ``t_s``, rad/s^k (float or (N,)). Not clamped."""
+        _, Y, exps, _ = self._derivative_tables()
         t = np.atleast_1d(np.asarray(t_s, dtype=float))
         seg, tau = self._locate(t)
-        _, yaw, inv = self._derivative_tables()
-        out = self._eval(yaw[k][seg][..., None], tau)[:, 0] * inv[seg, k]
+        out = np.einsum("nj,nj->n", tau[:, None] ** exps[: self.yaw_degree + 1], Y[seg, :, k])
         return float(out[0]) if np.ndim(t_s) == 0 else out
 
-    @staticmethod
-    def _eval(coeffs: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """Horner's rule over (N, deg + 1, m) coefficients at (N,) normalized times."""
-        acc = coeffs[:, -1, :].copy()
-        tcol = tau[:, None]
-        for j in range(coeffs.shape[1] - 2, -1, -1):
-            acc *= tcol
-            acc += coeffs[:, j, :]
-        return acc
-
     def sample(self, t_s, clamp: bool = True) -> FlatOutput:
-        """Flat outputs and derivatives at ``t_s`` (scalar, or (N,) array -> vectorized).
+        """Flat outputs and derivatives at ``t_s``: a float (the controller's per-tick call,
+        a few microseconds) or an (N,) array (vectorized).
 
         With ``clamp`` (default) times outside the trajectory hold its end points.
         """
-        scalar = np.ndim(t_s) == 0
-        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        P, Y, exps, breaks = self._derivative_tables()
+        if np.ndim(t_s) == 0:
+            t = float(t_s)
+            if clamp:
+                t = min(max(t, breaks[0]), breaks[-1])
+            i = min(max(bisect.bisect_right(breaks, t) - 1, 0), len(breaks) - 2)
+            tau = (t - breaks[i]) / (breaks[i + 1] - breaks[i])
+            powers = tau**exps
+            v = (powers[: self.degree + 1] @ P[i]).reshape(5, 3)  # position .. snap
+            y = powers[: self.yaw_degree + 1] @ Y[i]  # yaw, rate, acceleration
+            return FlatOutput(t, v[0], v[1], v[2], v[3], v[4], float(y[0]), float(y[1]), float(y[2]))
+        t = np.asarray(t_s, dtype=float)
         if clamp:
-            t = np.clip(t, self.times_s[0], self.times_s[-1])
+            t = np.clip(t, breaks[0], breaks[-1])
         seg, tau = self._locate(t)
-        pos_tables, yaw_tables, inv_T_pow = self._derivative_tables()
-        inv = inv_T_pow[seg]
-        # One power table serves every derivative: tau^j for j = 0..max degree.
-        powers = tau[:, None] ** np.arange(max(self.degree, self.yaw_degree) + 1)
-        pos = []
-        for k in range(5):
-            d = pos_tables[k][seg]
-            pos.append(np.einsum("nj,njd->nd", powers[:, : d.shape[1]], d) * inv[:, k, None])
-        yaw = []
-        for k in range(3):
-            d = yaw_tables[k][seg]
-            yaw.append(np.einsum("nj,nj->n", powers[:, : d.shape[1]], d) * inv[:, k])
-        if scalar:
-            return FlatOutput(
-                float(t[0]), pos[0][0], pos[1][0], pos[2][0], pos[3][0], pos[4][0],
-                float(yaw[0][0]), float(yaw[1][0]), float(yaw[2][0]),
-            )
-        return FlatOutput(t, *pos, *yaw)
+        powers = (tau[:, None] ** exps)[:, None, :]
+        v = np.matmul(powers[:, :, : self.degree + 1], P[seg]).reshape(-1, 5, 3)
+        y = np.matmul(powers[:, :, : self.yaw_degree + 1], Y[seg])[:, 0, :]
+        return FlatOutput(t, v[:, 0], v[:, 1], v[:, 2], v[:, 3], v[:, 4], y[:, 0], y[:, 1], y[:, 2])
 
     def snap_cost_by_quadrature(self, points_per_segment: int = 64) -> float:
         """eq. (29) summed over x, y, z by Gauss-Legendre quadrature (independent of ``cost``)."""
