@@ -206,7 +206,8 @@ def test_yaw_wobble_violates_rotor_speed_at_the_analytic_first_time(name):
     assert violation.rotor_index == rotor
     expected = math.copysign(math.sqrt(abs(w_sq[i, rotor])), w_sq[i, rotor])
     assert violation.value == pytest.approx(expected, rel=1e-9)
-    assert violation.limit == (v.rotor_speed_min_rad_s if w_sq[i, rotor] < 0 or expected < v.rotor_speed_min_rad_s else v.rotor_speed_max_rad_s)
+    below = w_sq[i, rotor] < v.rotor_speed_min_rad_s**2
+    assert violation.limit == (v.rotor_speed_min_rad_s if below else v.rotor_speed_max_rad_s)
     assert w_sq.min() < 0.0, "the case is meant to ask for w^2 < 0 somewhere"
     assert report.min_rotor_speed_rad_s == pytest.approx(-math.sqrt(-w_sq.min()), rel=1e-9)
     assert report.max_body_rate_rad_s <= 5.0 + 1e-12
