@@ -196,6 +196,9 @@ class AutopilotParams:
         LNDMC_Z_VEL_MAX: largest vertical speed still counted as landed, m/s (PX4 default 0.5).
         vision_timeout_s: age after which external vision is stale, s (stub's own; EKF2-like).
         require_vision_to_arm: refuse arming without fresh vision odometry (stub's own).
+        attitude_rate_feedforward: with an attitude setpoint, which body rates feed forward:
+            ``"yaw"`` (PX4: only the yaw rate, as ``yaw_sp_move_rate``) or ``"all"`` (every
+            rate the type_mask does not ignore, as the desired Omega of eq. 59; stub's own).
         system_id: MAV_SYS_ID.
         origin_lat_deg, origin_lon_deg, origin_alt_m: geodetic position of the world (mocap) origin,
             deg, deg, m AMSL (default: PX4 SITL's site). LOCAL_POSITION_NED is in the world frame,
@@ -214,6 +217,7 @@ class AutopilotParams:
     LNDMC_Z_VEL_MAX: float = 0.5
     vision_timeout_s: float = 0.5
     require_vision_to_arm: bool = False
+    attitude_rate_feedforward: str = "yaw"
     system_id: int = 1
     origin_lat_deg: float = 47.397742
     origin_lon_deg: float = 8.545594
@@ -236,6 +240,9 @@ def load_autopilot_params(t: Table, system_id: int | None = None) -> AutopilotPa
         LNDMC_Z_VEL_MAX=t.number("LNDMC_Z_VEL_MAX", d.LNDMC_Z_VEL_MAX, lo=0.0, lo_open=True, hi=5.0),
         vision_timeout_s=t.number("vision_timeout_s", d.vision_timeout_s, lo=0.0, lo_open=True, hi=10.0),
         require_vision_to_arm=t.boolean("require_vision_to_arm", d.require_vision_to_arm),
+        attitude_rate_feedforward=t.string(
+            "attitude_rate_feedforward", d.attitude_rate_feedforward, choices=("yaw", "all")
+        ),
         system_id=t.integer("system_id", d.system_id, lo=1, hi=250),
         origin_lat_deg=t.number("origin_lat_deg", d.origin_lat_deg, lo=-90.0, hi=90.0),
         origin_lon_deg=t.number("origin_lon_deg", d.origin_lon_deg, lo=-180.0, hi=180.0),
@@ -272,6 +279,8 @@ class AttitudeSetpoint:
         q_ned_frd: attitude quaternion [w, x, y, z], FRD body -> NED world.
         body_rate_frd_rad_s: roll, pitch, yaw rate, FRD, rad/s.
         thrust_normalized: collective thrust in [0, 1].
+        thrust_body: the MAVLink 2 extension ``thrust_body`` (normalized, FRD), used with
+            type_mask bit 32 (THRUST_BODY_SET); ``None`` when absent.
     """
 
     time_boot_ms: int
@@ -279,6 +288,7 @@ class AttitudeSetpoint:
     q_ned_frd: np.ndarray
     body_rate_frd_rad_s: np.ndarray
     thrust_normalized: float
+    thrust_body: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -287,15 +297,18 @@ class VisionOdometry:
 
     Attributes:
         time_usec: the sender's timestamp, us.
-        position_ned_m: position, NED, m.
+        position_ned_m: position, NED (LOCAL_ENU and LOCAL_FLU already converted, as PX4's
+            receiver does), m; NaN when the frame is one PX4 does not take.
         q_ned_frd: attitude [w, x, y, z], FRD -> NED.
-        estimator_type: MAV_ESTIMATOR_TYPE (2 VISION, 3 VIO, 6 MOCAP...).
+        estimator_type: MAV_ESTIMATOR_TYPE (0 unknown, 1 naive, 2 VISION, 3 VIO, 6 MOCAP...).
+        frame_id: MAV_FRAME of the pose, as sent.
     """
 
     time_usec: int
     position_ned_m: np.ndarray
     q_ned_frd: np.ndarray
     estimator_type: int
+    frame_id: int = 1
 
 
 # --- outputs ------------------------------------------------------------------
@@ -445,6 +458,7 @@ class Autopilot:
         self._last_setpoint_s: float | None = None
         self.last_setpoint: AttitudeSetpoint | None = None
         self._last_vision_s: float | None = None
+        self._odometry_types_warned: set[int] = set()
         self.last_vision: VisionOdometry | None = None
         self.vision_ok = False
         self.failsafe = False
@@ -555,11 +569,19 @@ class Autopilot:
     # --- inputs ----------------------------------------------------------------
 
     def handle_attitude_target(self, t_s: float, sp: AttitudeSetpoint) -> None:
-        """A SET_ATTITUDE_TARGET arrived at ``t_s``; it refreshes the offboard signal."""
+        """A SET_ATTITUDE_TARGET arrived at ``t_s``.
+
+        As PX4's ``handle_message_set_attitude_target``: it is an offboard signal only if it
+        carries an attitude (bit 128 clear) or body rates (roll and pitch rate bits clear).
+        """
+        mask = sp.type_mask
+        attitude = not mask & TYPEMASK_ATTITUDE_IGNORE
+        body_rates = not mask & TYPEMASK_ROLL_RATE_IGNORE and not mask & TYPEMASK_PITCH_RATE_IGNORE
+        if not (attitude or body_rates):
+            return
         q = np.asarray(sp.q_ned_frd, dtype=float)
-        if not (sp.type_mask & TYPEMASK_ATTITUDE_IGNORE):
-            if not np.all(np.isfinite(q)) or float(q @ q) < 1e-6:
-                return  # PX4 drops setpoints with an invalid quaternion
+        if attitude and (not np.all(np.isfinite(q)) or float(q @ q) < 1e-6):
+            return  # an attitude that is no rotation cannot be flown
         if not math.isfinite(sp.thrust_normalized):
             return
         self._last_setpoint_s = t_s
@@ -568,7 +590,18 @@ class Autopilot:
             self._clear_failsafe(t_s, "Offboard setpoints regained")
 
     def handle_odometry(self, t_s: float, odom: VisionOdometry) -> None:
-        """An ODOMETRY from the app: taken as external vision if it carries a finite position."""
+        """An ODOMETRY from the app, sorted as PX4's receiver does by estimator_type: UNKNOWN, NAIVE,
+        VISION and VIO feed EKF2's external vision; MOCAP goes to a topic EKF2 does not fuse (warned
+        once); the others are refused (critical text, once per type)."""
+        et = odom.estimator_type
+        if et not in (0, 1, 2, 3):
+            if et not in self._odometry_types_warned:
+                self._odometry_types_warned.add(et)
+                if et == 6:
+                    self._text(4, "ODOMETRY estimator_type MOCAP is not fused by EKF2: send VISION")
+                else:
+                    self._text(2, f"ODOMETRY: estimator_type {et} unsupported")
+            return
         if not np.all(np.isfinite(odom.position_ned_m)):
             return
         self._last_vision_s = t_s
@@ -901,7 +934,14 @@ class Autopilot:
         return PositionDemand(hold.position_enu_m.copy(), np.zeros(3), hold.yaw_rad)
 
     def _offboard_demand(self, sp: AttitudeSetpoint) -> Demand:
-        thrust_n = float(self._to_newtons(min(max(sp.thrust_normalized, 0.0), 1.0)))
+        mask = sp.type_mask
+        if mask & TYPEMASK_THRUST_BODY_SET and sp.thrust_body is not None and math.isfinite(sp.thrust_body[2]):
+            thrust = -float(sp.thrust_body[2])  # FRD: up is -z
+        elif mask & TYPEMASK_THROTTLE_IGNORE:
+            thrust = 0.0  # PX4 leaves the thrust setpoint at zero
+        else:
+            thrust = sp.thrust_normalized
+        thrust_n = float(self._to_newtons(min(max(thrust, 0.0), 1.0)))
         rates_frd = np.array(
             [
                 0.0 if sp.type_mask & TYPEMASK_ROLL_RATE_IGNORE else sp.body_rate_frd_rad_s[0],
@@ -910,9 +950,11 @@ class Autopilot:
             ],
             dtype=float,
         )
+        if mask & TYPEMASK_ATTITUDE_IGNORE:
+            return RateDemand(frames.frd_to_flu(rates_frd), thrust_n)
+        if self.params.attitude_rate_feedforward == "yaw":
+            rates_frd[:2] = 0.0  # PX4: the attitude controller takes only the yaw rate as feed-forward
         rates_flu = frames.frd_to_flu(rates_frd)
-        if sp.type_mask & TYPEMASK_ATTITUDE_IGNORE:
-            return RateDemand(rates_flu, thrust_n)
         q_enu_flu = frames.quat_ned_frd_to_enu_flu(np.asarray(sp.q_ned_frd, dtype=float))
         return AttitudeDemand(q_enu_flu, rates_flu, thrust_n)
 

@@ -467,22 +467,31 @@ def decode_command(msg) -> CommandLong:
 
 
 def decode_attitude_target(msg) -> AttitudeSetpoint:
+    tb = getattr(msg, "thrust_body", None)
     return AttitudeSetpoint(
         int(msg.time_boot_ms),
         int(msg.type_mask),
         np.array(msg.q, dtype=float),
         np.array([msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate], dtype=float),
         float(msg.thrust),
+        None if tb is None else np.array(tb, dtype=float),
     )
 
 
 def decode_odometry(msg) -> VisionOdometry:
-    return VisionOdometry(
-        int(msg.time_usec),
-        np.array([msg.x, msg.y, msg.z], dtype=float),
-        np.array(msg.q, dtype=float),
-        int(msg.estimator_type),
-    )
+    """ODOMETRY with its pose brought to NED the way PX4's receiver does (LOCAL_NED and LOCAL_FRD as
+    sent, LOCAL_ENU and LOCAL_FLU converted; any other frame gives a NaN position)."""
+    p = np.array([msg.x, msg.y, msg.z], dtype=float)
+    frame = int(msg.frame_id)
+    if frame in (mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_LOCAL_FRD):
+        pos = p
+    elif frame == mavlink2.MAV_FRAME_LOCAL_ENU:
+        pos = frames.enu_to_ned(p)
+    elif frame == mavlink2.MAV_FRAME_LOCAL_FLU:
+        pos = frames.flu_to_frd(p)
+    else:
+        pos = np.full(3, np.nan)
+    return VisionOdometry(int(msg.time_usec), pos, np.array(msg.q, dtype=float), int(msg.estimator_type), frame)
 
 
 def is_finite_quaternion(q) -> bool:

@@ -561,3 +561,54 @@ def test_bad_sitl_config_names_the_key(tmp_path, text, key):
     f.write_text(text)
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         load_sitl_config(f)
+
+
+# --- PX4's reading of SET_ATTITUDE_TARGET and ODOMETRY details -------------------------------------
+
+
+def test_mask_0_feeds_forward_only_yaw_rate_like_px4_unless_all():
+    """GIVEN type_mask 0 (attitude and every rate) WHEN interpreted as PX4 does THEN only the yaw rate
+    feeds forward; WITH attitude_rate_feedforward = "all" THEN every rate does (eq. 59's Omega_d)."""
+    d = offboard_demand(0, rates=(0.1, 0.2, 0.3))
+    np.testing.assert_allclose(d.body_rate_ff_flu_rad_s, [0.0, 0.0, -0.3])
+    ap = make(attitude_rate_feedforward="all")
+    setpoint(ap, 0.0, 0, rates=(0.1, 0.2, 0.3))
+    cmd(ap, 0.0, MAV_CMD.COMPONENT_ARM_DISARM, 1)
+    cmd(ap, 0.0, MAV_CMD.DO_SET_MODE, 1, 6)
+    d = ap.update(0.01, np.zeros(3), np.zeros(3), 0.0, True)
+    np.testing.assert_allclose(d.body_rate_ff_flu_rad_s, [0.1, -0.2, -0.3])
+
+
+def test_setpoint_without_attitude_or_roll_pitch_rates_is_no_offboard_signal():
+    """GIVEN SET_ATTITUDE_TARGET with the attitude ignored and the roll rate ignored (mask 129) WHEN it
+    streams THEN it is no offboard signal (PX4 publishes no offboard_control_mode): OFFBOARD is refused."""
+    ap = make()
+    setpoint(ap, 0.0, mask=129)
+    assert cmd(ap, 0.0, MAV_CMD.DO_SET_MODE, 1, 6) == MAV_RESULT.TEMPORARILY_REJECTED
+
+
+def test_throttle_ignore_gives_zero_thrust_and_thrust_body_is_used_when_set():
+    """GIVEN bit 64 (throttle ignored) THEN PX4 leaves the thrust at zero; GIVEN bit 32 (thrust_body set)
+    THEN the thrust is -thrust_body[2] (FRD, up is -z)."""
+    assert offboard_demand(7 | 64, thrust=0.8).thrust_n == 0.0
+    ap = make()
+    sp = AttitudeSetpoint(0, 7 | 32, np.array([1.0, 0, 0, 0]), np.zeros(3), 0.0, np.array([0.0, 0.0, -0.4]))
+    ap.handle_attitude_target(0.0, sp)
+    cmd(ap, 0.0, MAV_CMD.COMPONENT_ARM_DISARM, 1)
+    cmd(ap, 0.0, MAV_CMD.DO_SET_MODE, 1, 6)
+    d = ap.update(0.01, np.zeros(3), np.zeros(3), 0.0, True)
+    assert d.thrust_n == pytest.approx(0.4 * THRUST_MAX_N)
+
+
+@pytest.mark.parametrize("estimator_type,fused,text", [(2, True, None), (3, True, None), (0, True, None),
+                                                       (6, False, "MOCAP"), (5, False, "unsupported")])  # fmt: skip
+def test_odometry_estimator_types_as_px4(estimator_type, fused, text):
+    """GIVEN ODOMETRY of each estimator_type WHEN received THEN VISION/VIO/UNKNOWN feed external vision,
+    MOCAP is not fused (warned), GPS-like types are refused (critical text), as PX4's receiver does."""
+    ap = make()
+    ap.handle_odometry(0.0, VisionOdometry(0, np.zeros(3), np.array([1.0, 0, 0, 0]), estimator_type))
+    ap.update(0.01, np.zeros(3), np.zeros(3), 0.0, True)
+    assert ap.vision_ok is fused
+    texts = [o.text for o in ap.drain() if isinstance(o, StatusText)]
+    if text is not None:
+        assert any(text in t for t in texts)

@@ -618,3 +618,21 @@ def test_mavsdk_takeoff_land_and_telemetry(stub_inprocess, mav):
 
     asyncio.run(asyncio.wait_for(go(), 90))
     assert vehicle.autopilot.landed and vehicle.quad.state.position_enu_m[2] < 0.05
+
+
+def test_odometry_frames_are_converted_like_px4():
+    """GIVEN ODOMETRY in LOCAL_NED, LOCAL_ENU, LOCAL_FLU and an unsupported frame WHEN decoded THEN the
+    position is NED (ENU swapped and negated, FLU to FRD), or NaN for the unsupported frame."""
+    from sitl_stub.mavlink_io import decode_odometry
+
+    mav = mavlink2.MAVLink(None)
+    nan21 = [math.nan] * 21
+
+    def odom(frame):
+        m = mav.odometry_encode(0, frame, 12, 1.0, 2.0, 3.0, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, nan21, nan21, 0, 2)
+        return decode_odometry(m).position_ned_m
+
+    np.testing.assert_allclose(odom(mavlink2.MAV_FRAME_LOCAL_NED), [1, 2, 3])
+    np.testing.assert_allclose(odom(mavlink2.MAV_FRAME_LOCAL_ENU), [2, 1, -3])
+    np.testing.assert_allclose(odom(mavlink2.MAV_FRAME_LOCAL_FLU), [1, -2, -3])
+    assert np.all(np.isnan(odom(mavlink2.MAV_FRAME_BODY_FRD)))
