@@ -636,3 +636,29 @@ def test_odometry_frames_are_converted_like_px4():
     np.testing.assert_allclose(odom(mavlink2.MAV_FRAME_LOCAL_ENU), [2, 1, -3])
     np.testing.assert_allclose(odom(mavlink2.MAV_FRAME_LOCAL_FLU), [1, -2, -3])
     assert np.all(np.isnan(odom(mavlink2.MAV_FRAME_BODY_FRD)))
+
+
+def test_lockstep_with_two_vehicles_waits_for_both(stub_inprocess, mav):
+    """GIVEN two vehicles in lockstep, each answered by its own client WHEN both answer every sync point
+    THEN neither misses a deadline and both sims advance together (same simulated time on both)."""
+    base = mav.free_udp_port()
+    conns = [mavutil.mavlink_connection(f"udpin:127.0.0.1:{base + i}", source_system=255, dialect="common") for i in range(2)]
+    try:
+        stub = stub_inprocess(base, "--lockstep", "--vehicles", "2", "--speed", "4")
+        for i, c in enumerate(conns):
+            assert c.wait_heartbeat(timeout=10) is not None
+            assert mav.command(c, 511, 31, 10000, target_system=i + 1).result == mavlink2.MAV_RESULT_ACCEPTED
+        last = [0, 0]
+        while min(last) < 1500:
+            for i, c in enumerate(conns):
+                m = mav.recv(c, "ATTITUDE_QUATERNION", 10)
+                assert m is not None
+                last[i] = m.time_boot_ms
+                c.mav.set_attitude_target_send(m.time_boot_ms, i + 1, 1, 7, [1.0, 0, 0, 0], 0, 0, 0, 0.1)
+        assert abs(last[0] - last[1]) <= 10
+        v0, v1 = stub.sim.vehicles
+        assert v0.missed_deadlines == 0 and v1.missed_deadlines == 0
+        assert v0.setpoints_received > 100 and v1.setpoints_received > 100
+    finally:
+        for c in conns:
+            c.close()
