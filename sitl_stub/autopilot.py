@@ -33,9 +33,35 @@ failsafe framework and the multicopter land detector:
   speed stays below ``LNDMC_Z_VEL_MAX`` for ``LNDMC_TRIG_TIME``; auto-disarm
   ``COM_DISARM_LAND`` after landing, and ``COM_DISARM_PRFLT`` after arming
   without taking off.
-* **Vision odometry**: ODOMETRY from the app is accepted as PX4's EKF2 would
-  take external vision; it is flagged stale after ``vision_timeout_s`` (the
-  SYS_STATUS vision-position health bit and a STATUSTEXT on each change).
+* **SET_ATTITUDE_TARGET** (PX4's ``handle_message_set_attitude_target``): an
+  offboard signal only if it carries an attitude (type_mask bit 128 clear) or
+  roll and pitch rates (bits 1 and 2 clear). With an attitude: the quaternion
+  (FRD -> NED) and, as feed-forward, the yaw rate only (``yaw_sp_move_rate``)
+  unless ``attitude_rate_feedforward = "all"``; type_mask 3 is attitude + thrust +
+  yaw rate, 7 (MAVSDK's ``set_attitude``) attitude + thrust. With bit 128: body
+  rates + thrust. Thrust: normalized, through the vehicle's thrust model; bit 64
+  leaves it at zero (as PX4), bit 32 takes ``-thrust_body[2]``.
+* **Vision odometry** (PX4's ``handle_message_odometry``): ODOMETRY with
+  estimator_type UNKNOWN, NAIVE, VISION or VIO is taken as EKF2 takes external
+  vision; MOCAP is not fused (warned once), other types are refused. It is
+  flagged stale after ``vision_timeout_s`` (the SYS_STATUS vision-position
+  health bit and a STATUSTEXT on each change).
+* **Parameters**: the PX4 parameters above are readable and settable by name
+  (``PARAM_*`` protocol in :mod:`sitl_stub.sim`), within PX4's bounds.
+
+Known deviations from PX4 (kept simple on purpose):
+
+* The position estimate is the simulator's truth; vision odometry sets health
+  flags but does not feed an estimator, and losing it does not degrade modes.
+* No RC: POSCTL holds position instead of following sticks, and the offboard
+  loss actions that need RC (COM_OBL_RC_ACT 0-2) or RTL (3) land instead.
+* PX4 keeps the mode in force when it arms; the stub too, but a landed vehicle
+  in hold or position mode stays on the ground until a takeoff or offboard
+  setpoint lifts it (as PX4's land detector keeps it "landed").
+* Only the commands listed in :class:`MAV_CMD` are executed; all others are
+  answered UNSUPPORTED, including some that PX4 would run (DO_REPOSITION,
+  NAV_RETURN_TO_LAUNCH, MISSION_START, ...). DO_GRIPPER is acknowledged and
+  recorded; the physics closes the gripper on contact by itself.
 
 Frames: demands are in the project's ENU/FLU convention (see
 :mod:`offboard.frames`); MAVLink NED/FRD quantities are converted with
@@ -46,14 +72,13 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, field, replace
-from pathlib import Path
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
 
 from offboard import frames
-from offboard.config import ConfigError, Table, load_toml
+from offboard.config import Table
 
 __all__ = [
     "NavState",
@@ -958,7 +983,3 @@ class Autopilot:
         q_enu_flu = frames.quat_ned_frd_to_enu_flu(np.asarray(sp.q_ned_frd, dtype=float))
         return AttitudeDemand(q_enu_flu, rates_flu, thrust_n)
 
-
-def load_sitl_config(path: str | Path) -> dict:
-    """Parse a ``configs/sitl/*.toml`` file (sections are read by their modules)."""
-    return load_toml(path)

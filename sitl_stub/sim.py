@@ -51,7 +51,7 @@ from typing import Protocol
 import numpy as np
 
 from offboard import frames
-from offboard.config import CONFIG_DIR, ConfigError, Table, VehicleParams, load_toml, load_vehicle, resolve_config
+from offboard.config import ConfigError, Table, VehicleParams, load_toml, resolve_config
 from offboard.control.thrust import ThrustModel
 from offboard.types import Pose, VehicleState
 from sitl_stub.attitude_loop import (
@@ -62,15 +62,12 @@ from sitl_stub.attitude_loop import (
     load_position_loop_params,
 )
 from sitl_stub.autopilot import (
-    AttitudeDemand,
     Autopilot,
     AutopilotParams,
     CommandAck,
     GripperAction,
     MessageInterval,
     MessageRequest,
-    PositionDemand,
-    RateDemand,
     StatusText,
     load_autopilot_params,
 )
@@ -84,7 +81,6 @@ from sitl_stub.mavlink_io import (
     decode_command,
     decode_odometry,
     encode_telemetry,
-    load_signing_key,
     mavlink2,
     statustext_messages,
     time_boot_ms,
