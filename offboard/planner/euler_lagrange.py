@@ -84,6 +84,7 @@ class HermiteStructure:
         in_free[self.free] = np.arange(self.n_free)
         in_fixed = np.full(pinned.size, -1)
         in_fixed[self.fixed] = np.arange(self.n_fixed)
+        self.in_free = in_free  # global unknown -> its index among the free ones, or -1
         seg = np.arange(n)[:, None, None] * r
         a = np.arange(2 * r)
         gi = np.broadcast_to(seg + a[None, :, None], (n, 2 * r, 2 * r))

@@ -1,9 +1,8 @@
 """Numerical QP with inequality constraints, solved by OSQP (paper §III-B-2).
 
-The unknowns, cost and equalities are those of the equality QP (:mod:`.qp`):
-per segment and axis the Taylor terms and Legendre snap coefficients, with the
-cost diagonal. On top come inequalities imposed at ``samples_per_segment``
-points of every segment (end points included):
+The cost and the equalities are those of the other two methods: minimum snap,
+pins at the vertices, continuity up to jerk. On top come inequalities imposed at
+``samples_per_segment`` points of every segment (end points included):
 
 * per-axis velocity and acceleration bounds, ``|r'_a| <= v_a``, ``|r''_a| <= a_a``;
 * a position box, ``p_min <= r <= p_max``;
@@ -15,36 +14,61 @@ points of every segment (end points included):
   largest angle between any direction and its nearest normal, so every point of
   the polytope lies in the ball.
 
-The equalities are eliminated before OSQP sees the problem (``x = x_p + Z w``,
-the null-space form of :mod:`.qp`), so pinned derivatives and continuity hold to
-machine precision whatever OSQP's tolerance, and OSQP works on a positive
-definite P with inequality rows only, warm-started at the equality optimum. Between samples a constraint may still
-be exceeded: a dense-grid check after the solve reports every such violation on
-``Trajectory.limit_violations``.
+How it is solved:
+
+1. **The equalities are eliminated first**, so OSQP sees a positive definite
+   cost and inequality rows only, and the pins hold to machine precision
+   whatever OSQP's tolerance. At order 7 the unknowns are the free junction
+   derivatives of the closed form (:mod:`.euler_lagrange`): every sample row
+   touches one segment, so the matrices are sparse and built from precomputed
+   indices. At higher orders they are the null-space coordinates of the
+   equality QP (:mod:`.qp`), ``x = x_p + Z w``.
+2. Without thrust limits the three axes are independent and share one cost
+   matrix and one constraint matrix: OSQP is set up once and re-solved per axis
+   with new bounds (``update``), each warm-started at the unconstrained optimum.
+   Thrust couples the axes: then one stacked problem.
+3. **OSQP finds the active set; linear algebra finishes.** OSQP runs to a modest
+   tolerance, then the equality-constrained QP on the constraints it found
+   active is solved exactly (KKT system). The refined point is accepted only
+   with a certificate: every inequality holds and every multiplier has the right
+   sign, which are the KKT conditions of the convex QP, so it is the exact
+   optimum. Otherwise OSQP is run again to a tight tolerance. (This is what
+   OSQP's own polishing does; its built-in version also prints to stdout even
+   with ``verbose=False``.)
+4. Between samples a constraint may still be exceeded: a dense-grid check
+   reports every such violation on ``Trajectory.limit_violations``.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import Callable
 
 import numpy as np
 import osqp
 import scipy.sparse as sp
+from scipy.linalg.lapack import dposv
 
 from offboard.config import ConfigError, VehicleParams, load_vehicle
+from offboard.planner.euler_lagrange import _POW2, hermite_cost_matrix, hermite_matrix_inverse
 from offboard.planner.polynomial import basis_row
-from offboard.planner.qp import EqualityQP, QPError, null_space_form, solve_equality_qp
+from offboard.planner.qp import QPError, null_space_form, solve_equality_qp
 from offboard.planner.spec import PlanError, PlanningProblem
 from offboard.planner.trajectory import Trajectory
 
-__all__ = ["solve_osqp", "LimitViolation", "THRUST_FACET_NORMALS", "THRUST_FACET_COS"]
+__all__ = ["solve_osqp", "LimitViolation", "THRUST_FACET_NORMALS", "THRUST_FACET_COS", "vehicle_of"]
+
+_LOOSE_EPS = 1e-3
+_TIGHT_EPS = 1e-9
 
 
 def _facet_normals() -> tuple[np.ndarray, float]:
     dirs = [np.array(v, dtype=float) for v in itertools.product((-1, 0, 1), repeat=3) if any(v)]
     normals = np.array([d / np.linalg.norm(d) for d in dirs])
-    # Covering angle: worst direction's angle to its nearest normal, found on a
+    # Covering angle: the worst direction's angle to its nearest normal, found on a
     # fine Fibonacci sphere and rounded up (it is attained at the centre of the
     # spherical triangles between a face, an edge and a corner normal).
     k = np.arange(20000) + 0.5
@@ -59,7 +83,7 @@ THRUST_FACET_NORMALS, THRUST_FACET_COS = _facet_normals()
 
 
 class LimitViolation(tuple):
-    """(t_s, quantity, value, limit) of a dense-grid check after the OSQP solve."""
+    """(t_s, quantity, value, limit) of the dense-grid check after the OSQP solve."""
 
     __slots__ = ()
 
@@ -71,122 +95,306 @@ class LimitViolation(tuple):
         return f"{q} = {v:.4g} beyond {lim:.4g} at t = {t:.3f} s (between samples)"
 
 
-def _derivative_rows(qp: EqualityQP, k: int, taus: np.ndarray) -> sp.csr_matrix:
-    """Sparse (n_seg * n_tau, n_vars) rows giving the real-time k-th derivative at samples."""
-    n = qp.durations_s.shape[0]
-    nv = qp.degree + 1
-    local = np.array([basis_row(qp.degree, k, t) for t in taus]) @ qp.basis()  # (n_tau, nv)
-    blocks = [sp.csr_matrix(local * qp.durations_s[i] ** -k) for i in range(n)]
-    return sp.block_diag(blocks, format="csr")
+@dataclass
+class _Reduced:
+    """The position problem in its free unknowns w, the same for every axis.
+
+    Cost ``1/2 w^T P w + q_a^T w`` for axis a; the k-th derivative at the sample
+    points is ``rows[k] @ w + offsets[k][:, a]``; ``coefficients(W)`` turns the
+    (nz, 3) unknowns into the trajectory's (n, degree + 1, 3) coefficients.
+    """
+
+    P: np.ndarray
+    q: np.ndarray
+    rows: dict[int, sp.csr_matrix]
+    offsets: dict[int, np.ndarray]
+    coefficients: Callable[[np.ndarray], np.ndarray]
+
+    @property
+    def n(self) -> int:
+        return self.P.shape[0]
 
 
-def solve_osqp(problem: PlanningProblem) -> Trajectory:
-    """Solve the problem with its inequality limits by OSQP; see the module docstring."""
+@lru_cache(maxsize=64)
+def _hermite_sample_rows(k: int, n_samples: int) -> np.ndarray:
+    """(n_samples, 8): the k-th tau-derivative at the samples in scaled endpoint derivatives."""
+    taus = np.linspace(0.0, 1.0, n_samples)
+    return np.array([basis_row(7, k, t) for t in taus]) @ hermite_matrix_inverse(4)
+
+
+def _hermite_reduced(problem: PlanningProblem, n_samples: int, orders: set[int]) -> _Reduced:
+    """Order 7: the unknowns are the free node derivatives of the closed form."""
+    T = problem.durations_s
+    n = T.shape[0]
+    mask, values = problem.pin_mask(4), problem.pin_values(4)
+    st = problem.cached("hermite-position", mask)
+    sw = T[:, None] ** st.exponent_sw
+    M = (hermite_cost_matrix(4) * (sw[:, :, None] * sw[:, None, :])).ravel()
+    K_ff = np.bincount(st.idx_ff, M[st.sel_ff], st.size_ff).reshape(st.n_free, st.n_free)
+    K_fp = np.bincount(st.idx_fp, M[st.sel_fp], st.size_fp).reshape(st.n_free, st.n_fixed)
+    x = values.reshape(-1, 3)
+    pinned_only = np.zeros_like(x)
+    pinned_only[st.fixed] = x[st.fixed]
+    s = T[:, None] ** _POW2[4]
+    cols = np.broadcast_to(st.endpoints[:, None, :], (n, n_samples, 8))
+    free_cols = st.in_free[cols]
+    is_free = free_cols >= 0
+    row_ids = np.broadcast_to(np.arange(n * n_samples).reshape(n, n_samples, 1), (n, n_samples, 8))
+    rows, offsets = {}, {}
+    for k in orders:
+        # Coefficient of each segment endpoint derivative (real units) in the k-th derivative.
+        R = _hermite_sample_rows(k, n_samples)[None, :, :] * (s * T[:, None] ** -float(k))[:, None, :]
+        rows[k] = sp.csr_matrix((R[is_free], (row_ids[is_free], free_cols[is_free])), shape=(n * n_samples, st.n_free))
+        offsets[k] = np.einsum("nsa,nsad->nsd", R, pinned_only[cols]).reshape(n * n_samples, 3)
+
+    def coefficients(W: np.ndarray) -> np.ndarray:
+        full = pinned_only.copy()
+        full[st.free] = W
+        return hermite_matrix_inverse(4) @ (full[st.endpoints] * s[:, :, None])
+
+    return _Reduced(2.0 * K_ff, 2.0 * (K_fp @ x[st.fixed]), rows, offsets, coefficients)
+
+
+def _legendre_reduced(problem: PlanningProblem, n_samples: int, orders: set[int]) -> _Reduced:
+    """Any order: null-space coordinates of the equality QP, x = x_p + Z w."""
     from offboard.planner import equality_qps
 
-    times = problem.times_s
-    durations = np.diff(times)
-    pos_qp, yaw_qp = equality_qps(problem, durations)
-    lim = problem.limits
-    vehicle = vehicle_of(problem) if lim.thrust else None
-    _check_pins_against_limits(problem, vehicle)
-
-    nvar = pos_qp.n_vars
-    taus = np.linspace(0.0, 1.0, lim.samples_per_segment)
-    n_samples = durations.shape[0] * taus.size
-    rows_a = [sp.kron(sp.identity(3), pos_qp.C)]  # equalities, all axes
-    lo = [pos_qp.d.T.ravel()]
-    hi = [pos_qp.d.T.ravel()]
-
-    def per_axis(rows: sp.csr_matrix, axis: int) -> sp.csr_matrix:
-        e = sp.csr_matrix(([1.0], ([0], [axis])), shape=(1, 3))
-        return sp.kron(e, rows)
-
-    def add(rows: sp.csr_matrix, low: np.ndarray, high: np.ndarray) -> None:
-        rows_a.append(rows)
-        lo.append(np.broadcast_to(low, rows.shape[0]))
-        hi.append(np.broadcast_to(high, rows.shape[0]))
-
-    D0 = _derivative_rows(pos_qp, 0, taus) if (lim.position_min_m is not None or lim.position_max_m is not None) else None
-    D1 = _derivative_rows(pos_qp, 1, taus) if lim.velocity_m_s is not None else None
-    D2 = _derivative_rows(pos_qp, 2, taus) if (lim.acceleration_m_s2 is not None or lim.thrust) else None
-    for a in range(3):
-        if D1 is not None:
-            add(per_axis(D1, a), -lim.velocity_m_s[a], lim.velocity_m_s[a])
-        if lim.acceleration_m_s2 is not None:
-            add(per_axis(D2, a), -lim.acceleration_m_s2[a], lim.acceleration_m_s2[a])
-        if D0 is not None:
-            pmin = -np.inf if lim.position_min_m is None else lim.position_min_m[a]
-            pmax = np.inf if lim.position_max_m is None else lim.position_max_m[a]
-            add(per_axis(D0, a), pmin, pmax)
-    if vehicle is not None:
-        g = vehicle.gravity_m_s2
-        add(per_axis(D2, 2), vehicle.thrust_min_n / vehicle.mass_kg - g, np.inf)
-        rho = vehicle.thrust_max_n / vehicle.mass_kg * THRUST_FACET_COS
-        for nrm in THRUST_FACET_NORMALS:
-            rows = sp.hstack([D2 * nrm[0], D2 * nrm[1], D2 * nrm[2]], format="csr")
-            add(rows, -np.inf, rho - g * nrm[2])
-
-    # Eliminate the equalities (x = x_p + Z w, the null-space form of .qp) so that
-    # OSQP sees a positive definite P and only the inequalities: it converges in
-    # far fewer iterations than with equality rows, and pins hold exactly.
+    pos_qp, _ = equality_qps(problem, problem.durations_s)
     try:
         x_p, Z, Hr = null_space_form(pos_qp)
     except QPError as e:
         raise PlanError(f"waypoints: {e}") from None
-    A_ineq = sp.vstack(rows_a[1:], format="csr") if len(rows_a) > 1 else sp.csr_matrix((0, 3 * nvar))
-    lower = np.concatenate(lo[1:]) if len(lo) > 1 else np.zeros(0)
-    upper = np.concatenate(hi[1:]) if len(hi) > 1 else np.zeros(0)
-    if Z.shape[1] == 0:
-        # The pins leave no freedom: the only candidate is x_p; it meets the limits or nothing does.
-        x, iterations = x_p, 0
-        Ax = A_ineq @ x_p.T.ravel()
-        if np.any(Ax < lower - 1e-9) or np.any(Ax > upper + 1e-9):
-            raise PlanError(
-                "limits: infeasible: the waypoints fix the trajectory completely and it breaks the limits "
-                f"({_describe_limits(problem)}); loosen them or lengthen the segment times"
-            )
+    T = problem.durations_s
+    n, nv = T.shape[0], pos_qp.degree + 1
+    taus = np.linspace(0.0, 1.0, n_samples)
+    rows, offsets = {}, {}
+    for k in orders:
+        local = np.array([basis_row(pos_qp.degree, k, t) for t in taus]) @ pos_qp.basis()
+        D = np.zeros((n * n_samples, n * nv))
+        for i in range(n):
+            D[i * n_samples : (i + 1) * n_samples, i * nv : (i + 1) * nv] = local * T[i] ** -k
+        rows[k] = sp.csr_matrix(D @ Z)
+        offsets[k] = D @ x_p
+    q = 2.0 * (Z.T @ (pos_qp.weights[:, None] * x_p))
+    return _Reduced(2.0 * Hr, q, rows, offsets, lambda W: pos_qp.to_coefficients(x_p + Z @ W))
+
+
+def solve_osqp(problem: PlanningProblem) -> Trajectory:
+    """Solve the problem with its inequality limits; see the module docstring."""
+    lim = problem.limits
+    vehicle = vehicle_of(problem) if lim.thrust else None
+    _check_pins_against_limits(problem, vehicle)
+    ns = lim.samples_per_segment
+    orders = set()
+    if lim.velocity_m_s is not None:
+        orders.add(1)
+    if lim.acceleration_m_s2 is not None or vehicle is not None:
+        orders.add(2)
+    if lim.position_min_m is not None or lim.position_max_m is not None:
+        orders.add(0)
+    red = (_hermite_reduced if problem.order == 7 else _legendre_reduced)(problem, ns, orders)
+
+    if red.n == 0:
+        # The pins leave no freedom: the only candidate meets the limits or nothing does.
+        W, iterations = np.zeros((0, 3)), 0
+        _, lower, upper, _ = _axis_constraints(red, lim, 0, None)
+        for a in range(3):
+            A, lower, upper, _ = _axis_constraints(red, lim, a, None)
+            if np.any(lower > 1e-9) or np.any(upper < -1e-9):
+                raise PlanError(
+                    "limits: infeasible: the waypoints fix the trajectory completely and it breaks the limits "
+                    f"({_describe_limits(problem)}); loosen them or lengthen the segment times"
+                )
+    elif vehicle is None:
+        W, iterations = _solve_per_axis(red, lim, problem)
     else:
-        x, iterations = _solve_reduced(problem, pos_qp, x_p, Z, Hr, A_ineq, lower, upper)
-    cost = np.einsum("im,i,im->m", x, pos_qp.weights, x)
-    try:
-        xy, ycost = solve_equality_qp(yaw_qp)
-    except QPError as e:
-        raise PlanError(f"waypoints: {e}") from None
-    traj = Trajectory(
-        times, pos_qp.to_coefficients(x), yaw_qp.to_coefficients(xy)[..., 0],
-        cost=float(cost.sum()), yaw_cost=float(ycost[0]), method="osqp",
-    )
-    traj.limit_violations = _dense_check(traj, problem, vehicle, n_samples)
+        W, iterations = _solve_coupled(red, lim, vehicle, problem)
+
+    coeffs = red.coefficients(W)
+    yaw = _yaw(problem)
+    traj = Trajectory(problem.times_s, coeffs, yaw, method="osqp")
+    traj.limit_violations = _dense_check(traj, problem, vehicle, problem.durations_s.shape[0] * ns)
     traj.osqp_iterations = iterations
     return traj
 
 
-def _solve_reduced(problem, pos_qp, x_p, Z, Hr, A_ineq, lower, upper) -> tuple[np.ndarray, int]:
-    """OSQP on the null-space unknowns w (x = x_p + Z w, all three axes stacked)."""
-    nz = Z.shape[1]
-    Zb = np.kron(np.eye(3), Z)
-    A = sp.csc_matrix(A_ineq @ Zb)
-    xp_all = x_p.T.ravel()
-    offset = A_ineq @ xp_all
-    lower, upper = lower - offset, upper - offset
-    P = sp.csc_matrix(np.triu(np.kron(np.eye(3), 2.0 * Hr)))
-    q = 2.0 * (Zb.T @ (np.tile(pos_qp.weights, 3) * xp_all))
-    w0 = -np.linalg.solve(np.kron(np.eye(3), Hr), 0.5 * q)  # the equality-QP optimum: warm start
-    solver = osqp.OSQP()
-    solver.setup(P, q, A, lower, upper, verbose=False, eps_abs=1e-6, eps_rel=1e-6, polishing=False, max_iter=20000)
+def _yaw(problem: PlanningProblem) -> np.ndarray:
+    from offboard.planner import equality_qps
+
+    if problem.constant_yaw_coeffs is not None and problem.yaw_order == 3:
+        return problem.constant_yaw_coeffs
+    _, yaw_qp = equality_qps(problem, problem.durations_s)
+    try:
+        xy, _ = solve_equality_qp(yaw_qp)
+    except QPError as e:
+        raise PlanError(f"waypoints: {e}") from None
+    return yaw_qp.to_coefficients(xy)[..., 0]
+
+
+def _axis_constraints(red: _Reduced, lim, a: int, _unused) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray, list[str]]:
+    """Rows and bounds of axis a's per-axis limits (velocity, acceleration, position box)."""
+    blocks, lo, hi, names = [], [], [], []
+    if lim.velocity_m_s is not None:
+        blocks.append(red.rows[1])
+        lo.append(-lim.velocity_m_s[a] - red.offsets[1][:, a])
+        hi.append(lim.velocity_m_s[a] - red.offsets[1][:, a])
+        names.append("velocity")
+    if lim.acceleration_m_s2 is not None:
+        blocks.append(red.rows[2])
+        lo.append(-lim.acceleration_m_s2[a] - red.offsets[2][:, a])
+        hi.append(lim.acceleration_m_s2[a] - red.offsets[2][:, a])
+        names.append("acceleration")
+    if lim.position_min_m is not None or lim.position_max_m is not None:
+        pmin = -np.inf if lim.position_min_m is None else lim.position_min_m[a]
+        pmax = np.inf if lim.position_max_m is None else lim.position_max_m[a]
+        blocks.append(red.rows[0])
+        lo.append(pmin - red.offsets[0][:, a])
+        hi.append(pmax - red.offsets[0][:, a])
+        names.append("position")
+    if not blocks:
+        return sp.csr_matrix((0, red.n)), np.zeros(0), np.zeros(0), names
+    return sp.vstack(blocks, format="csr"), np.concatenate(lo), np.concatenate(hi), names
+
+
+def _infeasible(problem: PlanningProblem) -> PlanError:
+    return PlanError(
+        "limits: infeasible: no trajectory through these waypoints at these times meets the limits "
+        f"({_describe_limits(problem)}); loosen them or lengthen the segment times"
+    )
+
+
+def _run(solver: osqp.OSQP, problem: PlanningProblem, P, q, A, lower, upper, w0) -> tuple[np.ndarray, int]:
+    """Solve the set-up problem from w0; refine on the active set; tighten if uncertified."""
     solver.warm_start(x=w0)
-    res = solver.solve(raise_error=False)
-    status = res.info.status_val
-    if status in (osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE, osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE):
-        raise PlanError(
-            "limits: infeasible: no trajectory through these waypoints at these times meets the limits "
-            f"({_describe_limits(problem)}); loosen them or lengthen the segment times"
-        )
-    if status not in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE):
-        raise PlanError(f"limits: OSQP did not converge ({res.info.status})")
-    w = _polish(2.0 * sp.block_diag([Hr] * 3).toarray(), q, A, lower, upper, res.x, res.y)
-    return x_p + Z @ w.reshape(3, nz).T, int(res.info.iter)
+    iterations = 0
+    for eps in (_LOOSE_EPS, _TIGHT_EPS):
+        if eps != _LOOSE_EPS:
+            solver.update_settings(eps_abs=eps, eps_rel=eps)
+        res = solver.solve(raise_error=False)
+        iterations += int(res.info.iter)
+        status = res.info.status_val
+        if status in (osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE, osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE):
+            raise _infeasible(problem)
+        if status not in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE):
+            raise PlanError(f"limits: OSQP did not converge ({res.info.status})")
+        w, certified = _refine(P, q, A, lower, upper, res.x, res.y)
+        if certified:
+            break
+    if eps != _LOOSE_EPS:
+        solver.update_settings(eps_abs=_LOOSE_EPS, eps_rel=_LOOSE_EPS)
+    return w, iterations
+
+
+def _setup(P: np.ndarray, q: np.ndarray, A: sp.csr_matrix, lower: np.ndarray, upper: np.ndarray) -> osqp.OSQP:
+    solver = osqp.OSQP()
+    solver.setup(
+        sp.csc_matrix(np.triu(P)), q, sp.csc_matrix(A), lower, upper,
+        verbose=False, eps_abs=_LOOSE_EPS, eps_rel=_LOOSE_EPS, polishing=False, max_iter=50000,
+    )
+    return solver
+
+
+def _solve_per_axis(red: _Reduced, lim, problem: PlanningProblem) -> tuple[np.ndarray, int]:
+    """Independent axes: one OSQP set-up, three solves with new q and bounds."""
+    _, W0, info = dposv(red.P, -red.q)
+    if info != 0:
+        raise PlanError("waypoints: the cost is not positive definite: too few boundary conditions")
+    W = np.empty_like(W0)
+    iterations = 0
+    solver = None
+    for a in range(3):
+        A, lower, upper, _ = _axis_constraints(red, lim, a, None)
+        q = np.ascontiguousarray(red.q[:, a])  # OSQP's update reads raw memory: no strided views
+        if solver is None:
+            solver = _setup(red.P, q, A, lower, upper)
+        else:
+            solver.update(q=q, l=lower, u=upper)
+        W[:, a], it = _run(solver, problem, red.P, q, A, lower, upper, np.ascontiguousarray(W0[:, a]))
+        iterations += it
+    return W, iterations
+
+
+def _solve_coupled(red: _Reduced, lim, vehicle: VehicleParams, problem: PlanningProblem) -> tuple[np.ndarray, int]:
+    """Thrust couples the axes: one problem in the stacked unknowns [w_x, w_y, w_z]."""
+    nz = red.n
+    blocks, lo, hi = [], [], []
+    for a in range(3):
+        A, lower, upper, _ = _axis_constraints(red, lim, a, None)
+        if A.shape[0]:
+            e = sp.csr_matrix(([1.0], ([0], [a])), shape=(1, 3))
+            blocks.append(sp.kron(e, A, format="csr"))
+            lo.append(lower)
+            hi.append(upper)
+    g = vehicle.gravity_m_s2
+    D2, off2 = red.rows[2], red.offsets[2]
+    zero = sp.csr_matrix(D2.shape)
+    blocks.append(sp.hstack([zero, zero, D2], format="csr"))  # r''_z + g >= eps/m
+    lo.append(vehicle.thrust_min_n / vehicle.mass_kg - g - off2[:, 2])
+    hi.append(np.full(D2.shape[0], np.inf))
+    rho = vehicle.thrust_max_n / vehicle.mass_kg * THRUST_FACET_COS
+    for nrm in THRUST_FACET_NORMALS:  # n . (r'' + g a3) <= rho cos(gamma)
+        blocks.append(sp.hstack([D2 * nrm[0], D2 * nrm[1], D2 * nrm[2]], format="csr"))
+        lo.append(np.full(D2.shape[0], -np.inf))
+        hi.append(rho - g * nrm[2] - off2 @ nrm)
+    A = sp.vstack(blocks, format="csr")
+    lower, upper = np.concatenate(lo), np.concatenate(hi)
+    P = np.kron(np.eye(3), red.P)
+    q = red.q.T.ravel()
+    _, w0, info = dposv(P, -q)
+    if info != 0:
+        raise PlanError("waypoints: the cost is not positive definite: too few boundary conditions")
+    solver = _setup(P, q, A, lower, upper)
+    w, iterations = _run(solver, problem, P, q, A, lower, upper, w0)
+    return w.reshape(3, nz).T, iterations
+
+
+def _refine(P: np.ndarray, q: np.ndarray, A: sp.csr_matrix, lower: np.ndarray, upper: np.ndarray,
+            w: np.ndarray, y: np.ndarray, max_changes: int = 25) -> tuple[np.ndarray, bool]:
+    """Exact optimum from OSQP's active set, with a KKT certificate (module docstring, 3).
+
+    Starting from the constraints OSQP found active (non-zero multiplier), solve
+    the equality-constrained QP exactly; drop a constraint whose multiplier has
+    the wrong sign, add the most violated one, and repeat (a few active-set
+    steps: OSQP's guess is nearly right, but it may split one multiplier between
+    two neighbouring sample points). Returns (w, True) once every inequality holds
+    and every multiplier has the sign of its bound, the KKT conditions of this
+    convex QP; otherwise (OSQP's w, False).
+    """
+    n = w.size
+    scale = max(1.0, float(np.abs(y).max())) if y.size else 1.0
+    active = {int(i): (1.0 if y[i] > 0 else -1.0) for i in np.flatnonzero(np.abs(y) > 1e-6 * scale)}
+    Adense = None
+    for _ in range(max_changes):
+        idx = np.fromiter(active.keys(), dtype=int, count=len(active))
+        side = np.fromiter(active.values(), dtype=float, count=len(active))
+        if Adense is None:
+            Adense = A.toarray()
+        Ad = Adense[idx]
+        k = idx.size
+        kkt = np.zeros((n + k, n + k))
+        kkt[:n, :n] = P
+        kkt[:n, n:] = Ad.T
+        kkt[n:, :n] = Ad
+        rhs = np.concatenate([-q, np.where(side > 0, upper[idx], lower[idx])])
+        try:
+            sol = np.linalg.solve(kkt, rhs)
+        except np.linalg.LinAlgError:
+            return w, False
+        w_ref, mult = sol[:n], sol[n:]
+        # OSQP's convention: a multiplier > 0 presses on the upper bound, < 0 on the lower.
+        wrong = mult * side
+        if k and wrong.min() < -1e-10 * scale:
+            del active[int(idx[int(np.argmin(wrong))])]
+            continue
+        Aw = Adense @ w_ref
+        tol = 1e-9 * max(1.0, float(np.abs(Aw).max())) if Aw.size else 0.0
+        over, under = Aw - upper, lower - Aw
+        worst = np.maximum(over, under)
+        if worst.size == 0 or worst.max() <= tol:
+            return w_ref, True
+        i = int(np.argmax(worst))
+        active[i] = 1.0 if over[i] >= under[i] else -1.0
+    return w, False
 
 
 def vehicle_of(problem: PlanningProblem) -> VehicleParams:
@@ -195,35 +403,6 @@ def vehicle_of(problem: PlanningProblem) -> VehicleParams:
         return load_vehicle(problem.vehicle)
     except ConfigError as e:
         raise PlanError(f"vehicle: {e}") from None
-
-
-def _polish(P: np.ndarray, q: np.ndarray, A: sp.csc_matrix, lower: np.ndarray, upper: np.ndarray, w: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Refine OSQP's answer to machine precision on its active set (as OSQP's own polish).
-
-    The constraints with a non-zero multiplier are taken as equalities at the bound
-    they press against; the equality-constrained QP ``min 1/2 w^T P w + q^T w`` is
-    solved exactly through its KKT system. The refined point is kept only if it
-    still satisfies every inequality; otherwise OSQP's point stands. (OSQP's
-    built-in polish prints to stdout even when verbose is off, hence this.)
-    """
-    if A.shape[0] == 0:
-        return np.linalg.solve(P, -q)
-    scale = max(1.0, float(np.abs(y).max()))
-    active = np.flatnonzero(np.abs(y) > 1e-7 * scale)
-    Ad = A[active].toarray() if active.size else np.zeros((0, w.size))
-    bound = np.where(y[active] > 0, upper[active], lower[active])
-    n, k = w.size, active.size
-    kkt = np.block([[P, Ad.T], [Ad, np.zeros((k, k))]])
-    try:
-        sol = np.linalg.solve(kkt, np.concatenate([-q, bound]))
-    except np.linalg.LinAlgError:
-        return w
-    w_ref = sol[:n]
-    Aw = A @ w_ref
-    tol = 1e-7 * max(1.0, float(np.abs(Aw).max()))
-    if np.all(Aw >= lower - tol) and np.all(Aw <= upper + tol):
-        return w_ref
-    return w
 
 
 def _describe_limits(problem: PlanningProblem) -> str:
