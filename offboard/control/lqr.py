@@ -142,21 +142,12 @@ def lqr_gain(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.n
     return np.linalg.solve(R, B.T @ P)
 
 
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
+
 # Non-zero columns of each row of the full-state K when the model decouples:
 # u1 <- (z, vz); u2 <- (y, vy, roll, wx); u3 <- (x, vx, pitch, wy); u4 <- (yaw, wz).
 _BLOCKS = ((2, 5), (1, 4, 6, 9), (0, 3, 7, 10), (8, 11))
-
-
-def _heading_errors(ex, ey, ez, evx, evy, evz, cpsi, spsi):
-    """World errors rotated into the heading frame C: ``Rz(-psi) e``."""
-    return (
-        cpsi * ex + spsi * ey,
-        -spsi * ex + cpsi * ey,
-        ez,
-        cpsi * evx + spsi * evy,
-        -spsi * evx + cpsi * evy,
-        evz,
-    )
 
 
 class LQRController:
@@ -201,7 +192,10 @@ class LQRController:
         m = est.mass_kg if est is not None else self._m
         g = self._g
         cpsi, spsi = math.cos(yaw), math.sin(yaw)
-        e0, e1, e2, e3, e4, e5 = _heading_errors(rx - px, ry - py, rz - pz, rvx - vx, rvy - vy, rvz - vz, cpsi, spsi)
+        # Errors in the heading frame C: Rz(-psi) e (see the module docstring).
+        ex, ey, evx, evy = rx - px, ry - py, rvx - vx, rvy - vy
+        e0, e1, e2 = cpsi * ex + spsi * ey, cpsi * ey - spsi * ex, rz - pz
+        e3, e4, e5 = cpsi * evx + spsi * evy, cpsi * evy - spsi * evx, rvz - vz
         (k00, k01, k02, k03, k04, k05), (k10, k11, k12, k13, k14, k15), (k20, k21, k22, k23, k24, k25) = self._K
         # Feed-forward from the reference acceleration (eq. 41-42), then the LQR correction.
         roll = (ax * spsi - ay * cpsi) / g + k00 * e0 + k01 * e1 + k02 * e2 + k03 * e3 + k04 * e4 + k05 * e5
@@ -254,7 +248,10 @@ class LQRFullStateController:
         mask = np.zeros((4, 12), dtype=bool)
         for row, cols in enumerate(_BLOCKS):
             mask[row, list(cols)] = True
-        small = np.abs(self.K[~mask]).max() <= 1e-9 * np.abs(self.K).max()
+        J = np.asarray(vehicle.inertia_kg_m2, dtype=float)
+        diagonal_j = bool(np.all(J == np.diag(np.diag(J))))
+        small = diagonal_j and np.abs(self.K[~mask]).max() <= 1e-9 * np.abs(self.K).max()
+        self._J_diag = tuple(np.diag(J).tolist())
         self.block_gains = tuple(tuple(self.K[r, list(c)].tolist()) for r, c in enumerate(_BLOCKS)) if small else None
         self._J = tuple(tuple(row) for row in np.asarray(vehicle.inertia_kg_m2, dtype=float).tolist())
         self._m = vehicle.mass_kg
@@ -302,39 +299,47 @@ class LQRFullStateController:
         pitch_d = -math.asin(max(-1.0, min(1.0, b1z)))
         roll, pitch, yaw = euler_zyx_from_quat(qw, qx, qy, qz)
 
-        e = _heading_errors(rx - px, ry - py, rz - pz, rvx - vx, rvy - vy, rvz - vz, cpsi, spsi) + (
-            wrap_pi(roll_d - roll),
-            pitch_d - pitch,
-            wrap_pi(yaw_d - yaw),
-            rw1 - w1,
-            rw2 - w2,
-            rw3 - w3,
-        )
+        # q_des - q, position and velocity in the heading frame C (module docstring).
+        ex, ey, evx, evy = rx - px, ry - py, rvx - vx, rvy - vy
+        e0, e1, e2 = cpsi * ex + spsi * ey, cpsi * ey - spsi * ex, rz - pz
+        e3, e4, e5 = cpsi * evx + spsi * evy, cpsi * evy - spsi * evx, rvz - vz
+        # Roll and yaw errors wrapped into [-pi, pi) (wrap_pi, inlined).
+        e6 = (roll_d - roll + _PI) % _TWO_PI - _PI
+        e7 = pitch_d - pitch
+        e8 = (yaw_d - yaw + _PI) % _TWO_PI - _PI
+        e9, e10, e11 = rw1 - w1, rw2 - w2, rw3 - w3
         blocks = self.block_gains
         if blocks is not None:
             (a2, a5), (b1, b4, b6, b9), (c0, c3, c7, c10), (d8, d11) = blocks
             du = (
-                a2 * e[2] + a5 * e[5],
-                b1 * e[1] + b4 * e[4] + b6 * e[6] + b9 * e[9],
-                c0 * e[0] + c3 * e[3] + c7 * e[7] + c10 * e[10],
-                d8 * e[8] + d11 * e[11],
+                a2 * e2 + a5 * e5,
+                b1 * e1 + b4 * e4 + b6 * e6 + b9 * e9,
+                c0 * e0 + c3 * e3 + c7 * e7 + c10 * e10,
+                d8 * e8 + d11 * e11,
             )
         else:
             du = [
-                k0 * e[0] + k1 * e[1] + k2 * e[2] + k3 * e[3] + k4 * e[4] + k5 * e[5]
-                + k6 * e[6] + k7 * e[7] + k8 * e[8] + k9 * e[9] + k10 * e[10] + k11 * e[11]
+                k0 * e0 + k1 * e1 + k2 * e2 + k3 * e3 + k4 * e4 + k5 * e5
+                + k6 * e6 + k7 * e7 + k8 * e8 + k9 * e9 + k10 * e10 + k11 * e11
                 for (k0, k1, k2, k3, k4, k5, k6, k7, k8, k9, k10, k11) in self._K
             ]  # fmt: skip
         u1 = m * tn + du[0]
         u1 = self._tmin if u1 < self._tmin else self._tmax if u1 > self._tmax else u1
         # eq. (24) feed-forward: J Omega_d' + Omega_d x J Omega_d.
-        (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = self._J
-        jw1 = j00 * rw1 + j01 * rw2 + j02 * rw3
-        jw2 = j10 * rw1 + j11 * rw2 + j12 * rw3
-        jw3 = j20 * rw1 + j21 * rw2 + j22 * rw3
-        m1 = du[1] + j00 * dw1 + j01 * dw2 + j02 * dw3 + rw2 * jw3 - rw3 * jw2
-        m2 = du[2] + j10 * dw1 + j11 * dw2 + j12 * dw3 + rw3 * jw1 - rw1 * jw3
-        m3 = du[3] + j20 * dw1 + j21 * dw2 + j22 * dw3 + rw1 * jw2 - rw2 * jw1
+        if blocks is not None:  # diagonal J
+            j00, j11, j22 = self._J_diag
+            jw1, jw2, jw3 = j00 * rw1, j11 * rw2, j22 * rw3
+            m1 = du[1] + j00 * dw1 + rw2 * jw3 - rw3 * jw2
+            m2 = du[2] + j11 * dw2 + rw3 * jw1 - rw1 * jw3
+            m3 = du[3] + j22 * dw3 + rw1 * jw2 - rw2 * jw1
+        else:
+            (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = self._J
+            jw1 = j00 * rw1 + j01 * rw2 + j02 * rw3
+            jw2 = j10 * rw1 + j11 * rw2 + j12 * rw3
+            jw3 = j20 * rw1 + j21 * rw2 + j22 * rw3
+            m1 = du[1] + j00 * dw1 + j01 * dw2 + j02 * dw3 + rw2 * jw3 - rw3 * jw2
+            m2 = du[2] + j10 * dw1 + j11 * dw2 + j12 * dw3 + rw3 * jw1 - rw1 * jw3
+            m3 = du[3] + j20 * dw1 + j21 * dw2 + j22 * dw3 + rw1 * jw2 - rw2 * jw1
 
         if est is not None:
             est.update(t_s, vz, 1.0 - 2.0 * (qx * qx + qy * qy), u1)
