@@ -534,6 +534,14 @@ class Autopilot:
             return LandedState.LANDING
         return LandedState.IN_AIR
 
+    def prearm_ok(self, t_s: float) -> bool:
+        """SYS_STATUS's pre-arm bit: armed, or arming would be accepted now."""
+        if self.armed:
+            return True
+        if not self._can_run(t_s, self.nav_state):
+            return False
+        return self.vision_ok or not self.params.require_vision_to_arm
+
     def offboard_signal_ok(self, t_s: float) -> bool:
         """PX4's offboard check: the last setpoint is younger than COM_OF_LOSS_T."""
         return self._last_setpoint_s is not None and (t_s - self._last_setpoint_s) < self.params.COM_OF_LOSS_T

@@ -234,6 +234,7 @@ class TelemetrySnapshot:
         custom_mode, base_mode, system_status: HEARTBEAT fields.
         landed_state: MAV_LANDED_STATE.
         vision_ok, vision_seen: external-vision health (fresh) and presence (ever received).
+        prearm_ok: arming would pass (SYS_STATUS pre-arm bit, which MAVSDK's ``is_armable`` reads).
         battery_voltage_v, battery_current_a, battery_remaining: battery (remaining in [0, 1]).
         target_q_enu_flu, target_body_rate_flu_rad_s, target_thrust_normalized, target_type_mask:
             the attitude setpoint in force (ATTITUDE_TARGET).
@@ -252,6 +253,7 @@ class TelemetrySnapshot:
     landed_state: int
     vision_ok: bool
     vision_seen: bool
+    prearm_ok: bool
     battery_voltage_v: float
     battery_current_a: float
     battery_remaining: float
@@ -274,7 +276,13 @@ _SENSORS = (
     | mavlink2.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
     | mavlink2.MAV_SYS_STATUS_AHRS
     | mavlink2.MAV_SYS_STATUS_SENSOR_BATTERY
+    | mavlink2.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | mavlink2.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    # a global position exists (the geodetic origin + the local one), so GPS-like health is reported,
+    # as PX4 does once EKF2 has an origin; MAVSDK's is_global_position_ok reads this bit
+    | mavlink2.MAV_SYS_STATUS_SENSOR_GPS
 )
+PREARM_BIT = mavlink2.MAV_SYS_STATUS_PREARM_CHECK
 VISION_BIT = mavlink2.MAV_SYS_STATUS_SENSOR_VISION_POSITION
 
 
@@ -353,8 +361,8 @@ def encode_telemetry(mav: mavlink2.MAVLink, name: str, s: TelemetrySnapshot):
             int(round(hdg * 100)) % 36000,
         )
     if name == "SYS_STATUS":
-        present = _SENSORS | (VISION_BIT if s.vision_seen else 0)
-        health = _SENSORS | (VISION_BIT if s.vision_ok else 0)
+        present = _SENSORS | PREARM_BIT | (VISION_BIT if s.vision_seen else 0)
+        health = _SENSORS | (VISION_BIT if s.vision_ok else 0) | (PREARM_BIT if s.prearm_ok else 0)
         return mav.sys_status_encode(
             present,
             present,

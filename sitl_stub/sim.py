@@ -397,6 +397,7 @@ class VehicleSim:
             landed_state=int(ap.landed_state),
             vision_ok=ap.vision_ok,
             vision_seen=ap.last_vision is not None,
+            prearm_ok=ap.prearm_ok(t_s),
             battery_voltage_v=bat.voltage_v,
             battery_current_a=bat.current_a,
             battery_remaining=bat.remaining,

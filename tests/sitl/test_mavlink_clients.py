@@ -581,7 +581,8 @@ def test_mavsdk_reads_and_writes_a_parameter(stub_inprocess, mav):
 
 
 def test_mavsdk_takeoff_land_and_telemetry(stub_inprocess, mav):
-    """GIVEN MAVSDK WHEN it arms and takes off (Action.takeoff) THEN telemetry shows armed, in air and an
+    """GIVEN MAVSDK WHEN it connects THEN its health says armable with local, global and home position;
+    WHEN it arms and takes off (Action.takeoff) THEN telemetry shows armed, in air and an
     altitude near MIS_TAKEOFF_ALT, flight mode HOLD once there; WHEN it lands (Action.land) THEN the
     vehicle lands and auto-disarms, which MAVSDK's telemetry sees."""
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
@@ -606,6 +607,9 @@ def test_mavsdk_takeoff_land_and_telemetry(stub_inprocess, mav):
             await m.add_any_connection(f"udpin://0.0.0.0:{port}")
             system = await m.first_autopilot(timeout_s=10.0)
             action, telemetry = ActionAsync(system), TelemetryAsync(system)
+            # what MAVSDK's examples wait for before arming
+            health = await first(telemetry.subscribe_health(), lambda h: h.is_armable, 10)
+            assert health.is_global_position_ok and health.is_home_position_ok and health.is_local_position_ok
             await action.arm()
             assert await first(telemetry.subscribe_armed(), bool, 10)
             await action.takeoff()
