@@ -281,6 +281,14 @@ class VehicleSim:
                     if msg.target_system not in (0, ap.params.system_id):
                         continue
                     self._param(ls, msg)
+                elif kind == "MISSION_REQUEST_LIST":
+                    # no mission support: an empty plan of the asked type, so GCSs stop asking
+                    if msg.target_system in (0, ap.params.system_id):
+                        ls.link.send(
+                            ls.link.mav.mission_count_encode(
+                                msg.get_srcSystem(), msg.get_srcComponent(), 0, getattr(msg, "mission_type", 0)
+                            )
+                        )
                 elif kind == "TIMESYNC":
                     if msg.tc1 == 0:  # a request: answer with our (simulated) clock, as PX4 does with its own
                         ls.link.send(ls.link.mav.timesync_encode(int(round(t_s * 1e9)), msg.ts1))

@@ -74,6 +74,16 @@ def test_offboard_denied_without_setpoints_over_udp(stub_inprocess, mav_client, 
     assert second.chunk_seq == 1 and "offboard signal" in first.text + second.text
 
 
+def test_mission_list_is_empty(stub_inprocess, mav_client, mav):
+    """GIVEN the stub (no mission support) WHEN a GCS asks for the mission list THEN MISSION_COUNT 0 comes back."""
+    conn, port = mav_client()
+    stub_inprocess(port, "--speed", "4")
+    assert conn.wait_heartbeat(timeout=10) is not None
+    conn.mav.mission_request_list_send(1, 1)
+    mc = mav.recv(conn, "MISSION_COUNT", 5)
+    assert mc is not None and mc.count == 0 and mc.target_system == 255
+
+
 def test_timesync_is_answered_with_simulated_time(stub_inprocess, mav_client, mav):
     """GIVEN the stub WHEN a TIMESYNC request (tc1 = 0) arrives THEN the answer echoes ts1 and carries the
     simulated time in ns."""
