@@ -751,32 +751,42 @@ class Quadrotor:
                 A function is sampled at the RK4 stage times t, t + h/2, t + h; with
                 motor lag on, its midpoint value drives the (exactly integrated) lag.
                 Commands <= 0 stop a rotor; others are clipped to the speed limits.
+
+        Raises:
+            ValueError: ``dt_s`` not finite and > 0, or a command that is not 4 finite
+                numbers. An array command is refused before anything moves; a function
+                is checked at each sub-step, and the state and ``t_s`` stay at the last
+                sub-step it was good for.
         """
         if not dt_s > 0.0 or not math.isfinite(dt_s):
             raise ValueError(f"step: dt_s = {dt_s} must be finite and > 0")
         n = max(1, math.ceil(dt_s / self.options.max_step_s - 1e-9))
         h = dt_s / n
-        # Simulated time by compensated (Kahan) summation: no drift over millions of steps.
-        y = dt_s - self._t_carry
-        t_end = self._t_sum + y
-        self._t_carry = (t_end - self._t_sum) - y
-        self._t_sum = t_end
         if callable(rotor_speed_cmd_rad_s):
-            fn = rotor_speed_cmd_rad_s
-            for _ in range(n):
-                self._substep(h, fn, None)
-            self._t = t_end
-            return
+            fn, c = rotor_speed_cmd_rad_s, None
         else:
             cmd = rotor_speed_cmd_rad_s
+            fn = None
             c = cmd.tolist() if type(cmd) is np.ndarray and cmd.ndim == 1 else np.asarray(cmd, dtype=float).reshape(-1).tolist()
             if len(c) != 4:
                 raise ValueError(f"step: expected 4 rotor speeds, got {len(c)}")
             if not math.isfinite(c[0] + c[1] + c[2] + c[3]):
                 raise ValueError(f"step: rotor speed command {c} is not finite")
+        try:
             for _ in range(n):
-                self._substep(h, None, c)
-            self._t = t_end
+                self._substep(h, fn, c)
+        except Exception:
+            # A command function failed or gave a bad value at a sub-step: the state stays at the
+            # last good sub-step, and so does the clock.
+            self._t_sum, self._t_carry = self._t, 0.0
+            raise
+        # Simulated time by compensated (Kahan) summation: no drift over millions of steps.
+        # Committed only once the step is taken, so a refused command does not move the clock.
+        y = dt_s - self._t_carry
+        t_end = self._t_sum + y
+        self._t_carry = (t_end - self._t_sum) - y
+        self._t_sum = t_end
+        self._t = t_end
 
     def step_wrench(self, dt_s: float, thrust_n: float, moments_flu_n_m) -> None:
         """Allocate thrust u1 (N) and moments [u2, u3, u4] (N m, FLU) to rotor speeds

@@ -154,6 +154,27 @@ def test_bad_commands_are_refused_not_integrated():
     assert quad.state.t_s == before.t_s
 
 
+def test_refused_commands_do_not_move_the_clock():
+    """GIVEN a flying vehicle whose last 0.5 s step commands were refused (NaN), and one whose
+    command function turns bad half way through a step
+    WHEN each then takes a good 10 ms step
+    THEN the first is at 0.01 s (the refused steps took no time), and the second stays at the
+    last good sub-step when refused and goes on from there."""
+    quad = Quadrotor(VEHICLE, World(), PhysicsOptions.ideal(), state([0.0, 0.0, 5.0]))
+    for _ in range(3):
+        with pytest.raises(ValueError):
+            quad.step(0.5, np.array([np.nan, 1.0, 1.0, 1.0]))
+    quad.step(0.01, np.full(4, W_HOVER))
+    assert quad.t_s == pytest.approx(0.01, abs=1e-15)
+
+    quad = Quadrotor(VEHICLE, World(), PhysicsOptions.ideal(), state([0.0, 0.0, 5.0]))
+    with pytest.raises(ValueError):
+        quad.step(0.01, lambda t: np.full(4, W_HOVER if t < 0.005 else np.nan))
+    assert quad.t_s == pytest.approx(0.004, abs=1e-12)  # sub-steps of 1 ms up to the bad one
+    quad.step(0.01, np.full(4, W_HOVER))
+    assert quad.t_s == pytest.approx(0.014, abs=1e-12)
+
+
 def mixer_output(w: np.ndarray) -> np.ndarray:
     return VEHICLE.mixer @ (w * w)
 
