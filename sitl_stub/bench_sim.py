@@ -61,7 +61,7 @@ def run(
     altitude_m: float = 1.0,
     timeout_s: float = 120.0,
     extra_args: tuple[str, ...] = (),
-) -> dict:
+) -> dict:  # noqa: C901  (one linear script: start, connect, fly, stop)
     """Measure the lockstep real-time factor over ``duration_s`` of simulated flight.
 
     Args:
@@ -124,15 +124,19 @@ def run(
                 )
 
         if transport == "zenoh":
-            from offboard.wire import decode_pose  # noqa: PLC0415
+            from offboard.wire import WireError, decode_pose  # noqa: PLC0415
             from offboard.zenoh_config import ZenohConfig, mocap_pose_key  # noqa: PLC0415
             from sitl_stub.zenoh_io import open_session  # noqa: PLC0415
 
+            def on_pose(sample) -> None:
+                try:
+                    p = decode_pose(bytes(sample.payload))
+                except WireError:
+                    return  # a NaN pose (dropout) or a bad payload: no answer, as the app would not tick
+                answer(p.t_s, p.position_enu_m[2])
+
             session = open_session(ZenohConfig(connect_endpoints=(endpoint,), multicast_scouting=False))
-            session.declare_subscriber(
-                mocap_pose_key(prefix, "bench"),
-                lambda sample: (lambda p: answer(p.t_s, p.position_enu_m[2]))(decode_pose(bytes(sample.payload))),
-            )
+            session.declare_subscriber(mocap_pose_key(prefix, "bench"), on_pose)
         else:
             conn.mav.command_long_send(1, 1, 511, 0, 31, 10000, 0, 0, 0, 0, 0)
         # arm and start offboard once setpoints flow

@@ -27,7 +27,8 @@ Lockstep mode (``--lockstep``), the contract with the app:
 * The loop runs the physics step after a sync point only once every
   **streaming** vehicle has answered it, or when ``lockstep_answer_timeout_s`` of
   wall time has passed, which counts as a *missed deadline* for each vehicle
-  still silent. A lost capture (dropout) is no sync point: nothing waits for it.
+  still silent. A lost capture (dropout, also one published as NaN) is no sync
+  point: nothing waits for it.
 * A vehicle is streaming while it received a SET_ATTITUDE_TARGET within the last
   ``lockstep_stream_window_s`` of wall time. When no vehicle streams (before
   offboard starts, after the app stops) the loop does not wait for answers and
@@ -435,8 +436,14 @@ class VehicleSim:
         if self.mocap is None:
             return None
         s = self.quad.state
+        stats = getattr(self.mocap, "stats", None)
+        dropouts_before = stats().dropouts if stats is not None else 0
         published = self.mocap.on_tick(t_s, Pose(t_s, s.position_enu_m, s.attitude_q_enu_flu))
-        return max(published) if published else None
+        if not published:
+            return None
+        if stats is not None and stats().dropouts != dropouts_before:
+            return None  # a lost capture published as NaN: the app cannot answer it, so no sync point
+        return max(published)
 
     def step(self, dt_s: float) -> None:
         """One physics step: autopilot demand -> inner-loop wrench -> physics."""

@@ -676,3 +676,19 @@ def test_lockstep_with_two_vehicles_waits_for_both(stub_inprocess, mav):
     finally:
         for c in conns:
             c.close()
+
+
+def test_lockstep_with_mocap_latency_and_nan_dropouts_misses_no_deadline(tmp_path):
+    """GIVEN mocap with 10 ms latency, noise and 10 % dropouts published as NaN WHEN the hover client
+    answers every pose it can decode THEN lockstep misses no deadline (a NaN pose is no sync point) and
+    the hover holds."""
+    from sitl_stub.bench_sim import run
+
+    cfg = tmp_path / "mocap.toml"
+    cfg.write_text(
+        "rate_hz = 200.0\nlatency_s = 0.01\nposition_noise_std_m = 0.0005\n"
+        "dropout_probability = 0.1\ndropout_as_nan = true\n"
+    )
+    r = run(duration_s=2.0, transport="zenoh", extra_args=("--mocap-config", str(cfg), "--seed", "3"))
+    assert r["missed_deadlines"] == 0
+    assert abs(r["final_altitude_m"] - 1.0) < 0.35
