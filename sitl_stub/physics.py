@@ -392,7 +392,8 @@ def _drag(s, w, Pd):
     """§V drag at state ``s`` and rotor speeds ``w``: (force ENU (3), torque FLU about the CoM (3)).
 
     Rotor drag ``H_i = -w_i K (v_b + W x a_i)``, ``K = diag(k_d, k_d, k_z)``, with
-    ``a_i`` the hub relative to the CoM, summed over the rotors in closed form; body
+    ``a_i`` the hub relative to the CoM, summed over the rotors in closed form (the hubs
+    share one height ``az`` above the CoM: coplanar rotors, checked by :class:`Quadrotor`); body
     drag ``-c_D |v_b| v_b`` per body axis. Zero wind.
     """
     (
@@ -676,6 +677,12 @@ class Quadrotor:
         self.vehicle = vehicle
         self.world = world
         self.options = options if options is not None else PhysicsOptions()
+        hub_z = [float(r.position_flu_m[2]) for r in vehicle.rotors]
+        if self.options.rotor_drag and max(hub_z) - min(hub_z) > 1e-9:
+            raise ValueError(
+                f"Quadrotor: rotor drag needs coplanar rotors (the paper's §II-A); hub heights "
+                f"(FLU z) of {vehicle.name!r} are {hub_z} m"
+            )
         self.allocator = Allocator(vehicle, self.options.yaw_headroom)
         if initial_state is None:
             initial_state = self.rest_state(0.0, 0.0)
@@ -907,7 +914,7 @@ class Quadrotor:
         cx, cy, cz = self._com_flu
         ax = [float(r.position_flu_m[0]) - cx for r in veh.rotors]
         ay = [float(r.position_flu_m[1]) - cy for r in veh.rotors]
-        az = -cz
+        az = float(veh.rotors[0].position_flu_m[2]) - cz  # the rotor plane (coplanar hubs)
         km = [r.yaw_moment_sign * veh.k_m for r in veh.rotors]
         J = self._inertia
         Ji = np.linalg.inv(J)

@@ -325,6 +325,42 @@ def test_rotor_drag_wrench_is_the_sum_over_the_rotors():
     np.testing.assert_allclose((s.omega_flu_rad_s - omega) / dt, omega_dot, rtol=1e-5, atol=1e-4)
 
 
+def test_rotor_drag_acts_at_hubs_above_the_centre_of_mass():
+    """GIVEN a plus-layout vehicle whose rotor plane is 4 cm above its centre of mass,
+    moving sideways and turning, rotor drag on
+    WHEN one very short step is taken
+    THEN the drag moment is that of H_i = -w_i K (v_body + W x r_i) applied at each hub
+    r_i (with its height), summed here in numpy: sideways drag above the CoM rolls and pitches it."""
+    from offboard.config import Rotor
+
+    hub_z = 0.04
+    veh = dataclasses.replace(
+        VEHICLE, rotors=tuple(Rotor(r.position_flu_m + [0.0, 0.0, hub_z], r.yaw_moment_sign) for r in VEHICLE.rotors)
+    )
+    opts = PhysicsOptions.ideal(rotor_drag=True)
+    v = np.array([2.0, -1.0, 0.3])
+    omega = np.array([0.4, -0.2, 0.6])
+    w = np.array([600.0, 650.0, 620.0, 580.0])
+    quad = Quadrotor(veh, World(), opts, state([0.0, 0.0, 20.0], v, omega=omega))
+    dt = 1e-7
+    quad.step(dt, w)
+    K = np.diag([opts.rotor_drag_xy_kg_rad, opts.rotor_drag_xy_kg_rad, opts.rotor_drag_z_kg_rad])
+    torque_b = np.zeros(3)
+    for wi, rotor in zip(w, veh.rotors):
+        r = rotor.position_flu_m
+        H = -wi * K @ (v + np.cross(omega, r))  # level: body axes are world axes
+        thrust = np.array([0.0, 0.0, veh.k_f * wi * wi])
+        torque_b += np.cross(r, thrust + H) + np.array([0.0, 0.0, rotor.yaw_moment_sign * veh.k_m * wi * wi])
+    J = veh.inertia_kg_m2
+    omega_dot = np.linalg.solve(J, torque_b - np.cross(omega, J @ omega))
+    np.testing.assert_allclose((quad.state.omega_flu_rad_s - omega) / dt, omega_dot, rtol=1e-5, atol=1e-4)
+
+    # one hub 1 cm off the plane of the others: refused, not silently mis-modelled
+    raised = (Rotor(veh.rotors[0].position_flu_m + [0.0, 0.0, 0.01], veh.rotors[0].yaw_moment_sign),)
+    with pytest.raises(ValueError, match="coplanar"):
+        Quadrotor(dataclasses.replace(veh, rotors=raised + veh.rotors[1:]), World(), opts)
+
+
 def test_drag_held_over_a_step_converges_with_the_step():
     """GIVEN rotor and body drag, which the physics evaluates once per step
     WHEN a fast, turning flight of 2 s is integrated at 1 kHz and at 10 kHz
