@@ -82,8 +82,13 @@ class Scenario:
 def physics_options_from_table(t: Table) -> PhysicsOptions:
     """Read the fields of :class:`PhysicsOptions` present in a table; the rest keep defaults."""
     defaults = PhysicsOptions()
+    fields = dataclasses.fields(PhysicsOptions)
+    known = {f.name for f in fields}
+    for key in sorted(t.data):
+        if key not in known:  # Table.reject_unknown would list only the keys present
+            raise t.error(key, f"unknown key (known: {', '.join(sorted(known))})")
     values = {}
-    for f in dataclasses.fields(PhysicsOptions):
+    for f in fields:
         if not t.has(f.name):
             continue
         d = getattr(defaults, f.name)
@@ -95,12 +100,11 @@ def physics_options_from_table(t: Table) -> PhysicsOptions:
             values[f.name] = t.number(f.name)
         elif isinstance(d, tuple):
             values[f.name] = tuple(float(x) for x in t.vector(f.name, len(d)))
-    t.reject_unknown()
     try:
         return PhysicsOptions(**values)
     except ValueError as e:
         # PhysicsOptions names the field; point at the file and table too.
-        raise t.error(str(e).split(" ", 1)[0].removeprefix("PhysicsOptions."), str(e)) from None
+        raise t.error(str(e).split(" ", 1)[0].removeprefix("PhysicsOptions.").rstrip(":"), str(e)) from None
 
 
 def _grasp_target(t: Table) -> GraspTarget:

@@ -111,6 +111,18 @@ def test_bad_scenario_files_fail_naming_the_key(tmp_path, body, key):
     assert str(path) in str(e.value) and key in str(e.value)
 
 
+def test_a_physics_typo_lists_the_valid_keys(tmp_path):
+    """GIVEN a [physics] table with a misspelt key
+    WHEN loaded
+    THEN the error names the key and lists the PhysicsOptions fields, so the fix is visible."""
+    path = tmp_path / "typo.toml"
+    path.write_text('name = "x"\n[physics]\nground_efect = true\n')
+    with pytest.raises(ConfigError) as e:
+        load_scenario(path)
+    assert "physics.ground_efect: unknown key" in str(e.value)
+    assert "ground_effect" in str(e.value).split("known:", 1)[1]
+
+
 def test_physics_table_overrides_only_the_keys_it_names(tmp_path):
     """GIVEN a scenario whose [physics] table turns the battery off and sets a seed
     WHEN loaded
