@@ -115,6 +115,8 @@ class MocapOptions:
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"MocapOptions.{name} = {v} must be in [0, 1]")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"MocapOptions.seed = {self.seed!r} must be an integer >= 0")
         if self.format not in _FORMATS:
             raise ValueError(f"MocapOptions.format = {self.format!r} must be one of {', '.join(_FORMATS)}")
 
@@ -131,7 +133,7 @@ def load_mocap_options(
     path = resolve_config(name_or_path, "mocap")
     t = Table(load_toml(path), str(path))
     d = MocapOptions()
-    file_seed = t.integer("seed", d.seed)
+    file_seed = t.integer("seed", d.seed, lo=0)
     try:
         options = MocapOptions(
             rate_hz=t.number("rate_hz", d.rate_hz, lo=0.0, lo_open=True, hi=10_000.0),
@@ -146,7 +148,9 @@ def load_mocap_options(
             format=t.string("format", d.format, choices=_FORMATS),
             ros2=ros2 if ros2 is not None else d.ros2,
         )
-    except ValueError as e:
+    except ConfigError:
+        raise  # from Table: already names the file and the key
+    except ValueError as e:  # from MocapOptions' own checks
         raise ConfigError(f"{path}: {e}") from None
     t.reject_unknown()
     return options

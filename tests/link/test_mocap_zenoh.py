@@ -443,3 +443,13 @@ def test_mocap_options_file(tmp_path):
         load_mocap_options(f)
     with pytest.raises(ValueError, match="rate_hz"):
         MocapOptions(rate_hz=0.0)
+    # a bad value names the file once and the key; a negative seed is refused up front
+    f.write_text("rate_hz = -5.0\n")
+    with pytest.raises(ConfigError) as e:
+        load_mocap_options(f)
+    assert str(e.value).count(str(f)) == 1 and "rate_hz" in str(e.value)
+    f.write_text("seed = -1\n")
+    with pytest.raises(ConfigError, match="seed"):
+        load_mocap_options(f)
+    with pytest.raises(ValueError, match="seed"):
+        MocapOptions(seed=-1)
