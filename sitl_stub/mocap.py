@@ -209,9 +209,11 @@ class MocapModel:
         if t_s >= self.next_capture_time_s - _TIME_EPS_S:
             self._in_flight.append(self._capture(t_s, true_pose))
             self.captures += 1
-            # The next capture is the first grid point strictly after t_s: captures stay on
-            # the k / rate_hz grid (no drift), at most one per tick.
-            self._next_index = math.floor(t_s * o.rate_hz + 1e-6) + 1
+            # The next capture is the first grid point after the one taken: captures stay on
+            # the k / rate_hz grid (no drift), at most one per tick. The same tolerance as
+            # the due test above, so a point counted as taken is never taken again (above
+            # 1 kHz) and one not yet due is never skipped.
+            self._next_index = math.floor((t_s + _TIME_EPS_S) * o.rate_hz) + 1
         released = []
         while self._in_flight and self._in_flight[0].t_s + o.latency_s <= t_s + _TIME_EPS_S:
             released.append(self._in_flight.popleft())

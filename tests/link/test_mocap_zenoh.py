@@ -376,6 +376,23 @@ def test_the_mocap_model_is_deterministic_for_a_seed():
     assert a != c
 
 
+def test_the_mocap_model_takes_each_grid_point_once_near_its_tolerance():
+    """GIVEN ticks that land a fraction of a nanosecond before a capture grid point (accumulated
+    float steps), at 5 kHz, and a long tick 3 ns before the next grid point at 200 Hz
+    WHEN the model steps through them
+    THEN each grid point is captured once: no second capture of a point already taken, and
+    no point skipped because the tick before it was close to it."""
+
+    def captures(rate_hz, ticks):
+        model = MocapModel(MocapOptions(rate_hz=rate_hz))
+        return [m.t_s for t in ticks for m in model.step(t, hover(t))]
+
+    # grid 0, 0.2, 0.4 ms: the tick at 0.3 ms must not capture 0.2 ms again
+    assert captures(5000.0, [0.0, 0.0002 - 5e-10, 0.0003, 0.0004]) == [0.0, 0.0002 - 5e-10, 0.0004]
+    # grid 0, 5, 10 ms: the late capture of 5 ms (taken at 10 ms - 3 ns) must not skip 10 ms
+    assert captures(200.0, [0.0, 0.01 - 3e-9, 0.0101]) == [0.0, 0.01 - 3e-9, 0.0101]
+
+
 def test_validator_rejects_time_going_back_and_implausible_jumps_then_reacquires():
     v = MocapValidator(MocapValidation(max_speed_m_s=1.0, position_tolerance_m=0.01, reacquire_after=2))
     assert v.check(1.0, (0.0, 0.0, 0.0)) is None
