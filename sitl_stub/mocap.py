@@ -305,7 +305,7 @@ class MocapPublisher:
         # rmw_zenoh drops samples without its attachment; its GID only has to be stable.
         self._gid = hashlib.blake2b(self.ros2_key.encode(), digest_size=16).digest()
         self._rmw_attachment = options.ros2.key_format is Ros2KeyFormat.RMW_ZENOH
-        self._token = session.liveliness().declare_token(self.alive_key)
+        self._token: zenoh.LivelinessToken | None = session.liveliness().declare_token(self.alive_key)
         self._published = self._dropouts = self._outliers = 0
 
     @property
@@ -375,8 +375,10 @@ class MocapPublisher:
         return MocapPublisherStats(self.model.captures, self._published, self._dropouts, self._outliers)
 
     def close(self) -> None:
-        """Undeclare the liveliness token and the publishers."""
-        self._token.undeclare()
+        """Undeclare the liveliness token and the publishers (idempotent)."""
+        token, self._token = self._token, None
+        if token is not None:
+            token.undeclare()
         for _, pub in self._publishers:
             pub.undeclare()
         self._publishers.clear()

@@ -335,6 +335,7 @@ async def test_the_simulator_liveliness_token_can_be_awaited_and_queried(link):
     assert await await_liveliness(app, key, TIMEOUT_S) == key
     assert query_liveliness(app, f"{prefix}/*/alive/sim", timeout_s=TIMEOUT_S) == [key]
     pub.close()
+    pub.close()  # idempotent: a second close (e.g. from a finally) must not raise
     with pytest.raises(TimeoutError, match="no liveliness token"):
         await await_liveliness(app, sim_alive_key(prefix, "nobody"), timeout_s=0.2)
 
