@@ -173,22 +173,23 @@ class HoverThrustEstimator:
             thrust_n: collective thrust commanded at this tick, N (acts until the next call).
         """
         t_prev = self._t_prev
-        if t_prev is not None:
+        if t_prev is not None and t_s > t_prev:
             dt = t_s - t_prev
-            if dt > 0.0:
-                p = self._p + self._q_theta * dt
-                h = self._u_prev * 0.5 * (b3_z + self._b3z_prev)
-                z = (velocity_z_m_s - self._vz_prev) / dt + self._g
-                innov = z - h * self._theta
-                s = h * h * p + self._r
-                if innov * innov <= self._gate2 * s:
-                    k = p * h / s
-                    theta = self._theta + k * innov
-                    self._theta = min(max(theta, self._theta_min), self._theta_max)
-                    p = (1.0 - k * h) * p
-                else:
-                    self.rejected += 1
-                self._p = p
+            p = self._p + self._q_theta * dt
+            h = self._u_prev * 0.5 * (b3_z + self._b3z_prev)
+            theta = self._theta
+            innov = (velocity_z_m_s - self._vz_prev) / dt + self._g - h * theta
+            s = h * h * p + self._r
+            if innov * innov <= self._gate2 * s:
+                k = p * h / s
+                theta += k * innov
+                self._theta = self._theta_min if theta < self._theta_min else (
+                    self._theta_max if theta > self._theta_max else theta
+                )
+                p -= k * h * p
+            else:
+                self.rejected += 1
+            self._p = p
         self._t_prev = t_s
         self._vz_prev = velocity_z_m_s
         self._b3z_prev = b3_z
