@@ -354,57 +354,65 @@ class MocapInput:
 
     def _ingest(self, payload: bytes, *, binary: bool) -> None:
         """Decode, validate and queue one payload. Never raises (it runs on a Zenoh thread)."""
-        waiter = None
         with self._lock:
             self._counts["received"] += 1
-            if self._received_waiters:
-                self._wake_received_locked()
             try:
-                try:
-                    if binary:
-                        sequence = peek_sequence(payload)
-                        if sequence is not None:  # count gaps even if the values are bad
-                            self._count_gap_locked(sequence)
-                        msg = decode_pose(payload)
-                        vhash = msg.vehicle_hash
-                    else:
-                        msg = decode_pose_stamped(payload)
-                        vhash = 0
-                except WireError as e:
-                    self._last_error = str(e)
-                    self._reject_locked(_WIRE_REASON.get(e.kind, RejectReason.MALFORMED))
-                    return
-                reason = self._validator.check(msg.t_s, msg.position_enu_m, vhash)
-                if reason is not None:
-                    self._reject_locked(reason)
-                    return
-                self._counts["accepted"] += 1
-                pose = Pose(msg.t_s, np.array(msg.position_enu_m), np.array(msg.attitude_q_enu_flu))
-                if msg.t_s > self._newest_t_s:
-                    self._newest_t_s = msg.t_s
-                if len(self._queue) >= self.validation.queue_size:
-                    self._queue.popleft()
-                    self._reject_locked(RejectReason.QUEUE_FULL)
-                self._queue.append(pose)
-                waiter, self._waiter = self._waiter, None
+                waiter = self._ingest_locked(payload, binary)
             except Exception as e:  # a bug here must not kill Zenoh's thread silently
                 self._last_error = f"internal error: {e!r}"
                 self._reject_locked(RejectReason.MALFORMED)
-                return
+                waiter = None
+            if self._received_waiters:  # after the outcome is counted, so a woken waiter sees it
+                self._wake_received_locked()
         if waiter is not None:
             try:
                 self._loop.call_soon_threadsafe(_wake, waiter)
             except RuntimeError:  # the loop was closed under us; nobody is waiting any more
                 pass
 
+    def _ingest_locked(self, payload: bytes, binary: bool) -> asyncio.Future | None:
+        """Steps 1-3 of the module docstring; returns the consumer's waiter to wake, if any."""
+        try:
+            if binary:
+                sequence = peek_sequence(payload)
+                if sequence is not None:  # count gaps even if the values are bad
+                    self._count_gap_locked(sequence)
+                msg = decode_pose(payload)
+                vhash = msg.vehicle_hash
+            else:
+                msg = decode_pose_stamped(payload)
+                vhash = 0
+        except WireError as e:
+            self._last_error = str(e)
+            self._reject_locked(_WIRE_REASON.get(e.kind, RejectReason.MALFORMED))
+            return None
+        reason = self._validator.check(msg.t_s, msg.position_enu_m, vhash)
+        if reason is not None:
+            self._reject_locked(reason)
+            return None
+        self._counts["accepted"] += 1
+        if msg.t_s > self._newest_t_s:
+            self._newest_t_s = msg.t_s
+        if len(self._queue) >= self.validation.queue_size:
+            self._queue.popleft()
+            self._reject_locked(RejectReason.QUEUE_FULL)
+        self._queue.append(Pose(msg.t_s, np.array(msg.position_enu_m), np.array(msg.attitude_q_enu_flu)))
+        waiter, self._waiter = self._waiter, None
+        return waiter
+
     def _wake_received_locked(self) -> None:
+        """Wake (once) every :meth:`wait_until_received` whose count is reached."""
         received = self._counts["received"]
+        waiting = []
         for count, fut in self._received_waiters:
-            if count <= received:
-                try:
-                    self._loop.call_soon_threadsafe(_wake, fut)
-                except RuntimeError:
-                    pass
+            if count > received:
+                waiting.append((count, fut))
+                continue
+            try:
+                self._loop.call_soon_threadsafe(_wake, fut)
+            except RuntimeError:
+                pass
+        self._received_waiters = waiting
 
     def _count_gap_locked(self, sequence: int) -> None:
         last = self._last_sequence
