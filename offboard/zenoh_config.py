@@ -101,6 +101,12 @@ class Ros2Settings:
             raise ConfigError(f"ros2.bridge_namespace: {self.bridge_namespace!r} must start with '/'")
         if not self.topic_template.startswith("/"):
             raise ConfigError(f"ros2.topic_template: {self.topic_template!r} must start with '/'")
+        try:
+            self.topic_template.format(vehicle="v")
+        except (KeyError, IndexError, ValueError) as e:
+            raise ConfigError(
+                f"ros2.topic_template: {self.topic_template!r} may use only the placeholder {{vehicle}} ({e!r})"
+            ) from None
 
 
 @dataclass(frozen=True)
@@ -301,9 +307,7 @@ def _take_endpoints(raw: dict, key: str, source: str, prefix: str) -> list[str]:
     if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
         raise ConfigError(f"{source}: {name}: expected a list of endpoint strings, got {v!r}")
     for ep in v:
-        proto, sep, rest = ep.partition("/")
-        if not sep or not proto or not rest:
-            raise ConfigError(f"{source}: {name}: {ep!r} is not a Zenoh endpoint like 'tcp/127.0.0.1:7447'")
+        _check_endpoint(ep, f"{source}: {name}")
     return v
 
 

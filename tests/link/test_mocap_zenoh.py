@@ -434,6 +434,13 @@ def test_zenoh_config_file_errors_name_the_key(tmp_path):
     bad.write_text('[ros2]\ndomain_id = 999\n')
     with pytest.raises(ConfigError, match="ros2.domain_id"):
         load_zenoh_config(bad)
+    bad.write_text('[sim]\nlisten_endpoints = ["127.0.0.1:7447"]\n')
+    with pytest.raises(ConfigError, match=r"sim\.listen_endpoints: '127.0.0.1:7447' is not a Zenoh endpoint"):
+        load_zenoh_config(bad, "sim")
+    # a topic template with another placeholder fails at load, not later as a KeyError
+    bad.write_text('[ros2]\ntopic_template = "/{robot}/pose"\n')
+    with pytest.raises(ConfigError, match="ros2.topic_template"):
+        load_zenoh_config(bad)
 
 
 def test_a_listen_port_in_use_fails_loudly():
