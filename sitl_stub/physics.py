@@ -1002,9 +1002,8 @@ class Quadrotor:
         return tuple(out)
 
     def _ext(self) -> tuple[float, ...]:
+        """The next random disturbance: force (world, N) and torque (body, N m), drawn in blocks."""
         o = self.options
-        if o.disturbance_force_std_n == 0.0 and o.disturbance_torque_std_n_m == 0.0:
-            return _NO_EXT
         if self._noise is None or self._noise_i >= len(self._noise):
             scale = np.array([o.disturbance_force_std_n] * 3 + [o.disturbance_torque_std_n_m] * 3)
             self._noise = self._rng.standard_normal((1024, 6)) * scale
@@ -1044,9 +1043,9 @@ class Quadrotor:
         ratio = v / o.battery_reference_voltage_v
         self._w_max_eff = self.vehicle.rotor_speed_max_rad_s * (ratio if ratio < 1.0 else 1.0)
 
-    def _gripper_point(self, s=None) -> tuple[np.ndarray, np.ndarray]:
-        """Gripper point position and velocity, ENU (from the body origin's state)."""
-        st = self.state if s is None else s
+    def _gripper_point(self) -> tuple[np.ndarray, np.ndarray]:
+        """Gripper point position and velocity now, ENU (from the body origin's state)."""
+        st = self.state
         r = _rotmat(*st.attitude_q_enu_flu)
         R = np.array(r).reshape(3, 3)
         d = np.array(self.options.gripper_offset_flu_m)
