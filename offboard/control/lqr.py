@@ -286,18 +286,29 @@ class LQRFullStateController:
         cpsi, spsi = math.cos(yaw_d), math.sin(yaw_d)
 
         # Reference flat state: attitude (eq. 9-13), rates and accelerations (eq. 15-23).
-        try:
-            b1x, b1y, b1z, b2x, b2y, b2z, b3x, b3y, b3z, tn = flat_axes(ax, ay, az, cpsi, spsi, g)
+        # eq. (9-12) inline (as flat_axes), then the rates and accelerations of eq. (15-23).
+        tz = az + g
+        tn = math.sqrt(ax * ax + ay * ay + tz * tz)
+        if tn > 1e-6:
+            b3x, b3y, b3z = ax / tn, ay / tn, tz / tn
+            b1x, b1y, b1z = cpsi * b3z, spsi * b3z, -spsi * b3y - cpsi * b3x
+            n = 1.0 / math.sqrt(b1x * b1x + b1y * b1y + b1z * b1z)
+            b1x, b1y, b1z = b1x * n, b1y * n, b1z * n
+            b2x, b2y, b2z = b3y * b1z - b3z * b1y, b3z * b1x - b3x * b1z, b3x * b1y - b3y * b1x
             rw1, rw2, rw3, dw1, dw2, dw3 = flat_feedforward(
                 b1x, b1y, b1z, b2x, b2y, b2z, b3x, b3y, b3z, cpsi, spsi, tn, jx, jy, jz, sx, sy, sz,
                 float(reference.yaw_rate_rad_s), float(reference.yaw_acceleration_rad_s2),
             )  # fmt: skip
-        except ZeroDivisionError:  # free-fall reference: level at the reference yaw, no feed-forward
+        else:  # free-fall reference: level at the reference yaw, no feed-forward
             b1x, b1y, b1z, b2x, b2y, b2z, b3x, b3y, b3z = cpsi, spsi, 0.0, -spsi, cpsi, 0.0, 0.0, 0.0, 1.0
             tn = rw1 = rw2 = rw3 = dw1 = dw2 = dw3 = 0.0
         roll_d = math.atan2(b2z, b3z)
-        pitch_d = -math.asin(max(-1.0, min(1.0, b1z)))
-        roll, pitch, yaw = euler_zyx_from_quat(qw, qx, qy, qz)
+        pitch_d = -math.asin(-1.0 if b1z < -1.0 else 1.0 if b1z > 1.0 else b1z)
+        # Z-Y-X angles of the measured attitude (as euler_zyx_from_quat, inlined).
+        roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+        sp = 2.0 * (qw * qy - qx * qz)
+        pitch = math.asin(1.0 if sp > 1.0 else -1.0 if sp < -1.0 else sp)
+        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
 
         # q_des - q, position and velocity in the heading frame C (module docstring).
         ex, ey, evx, evy = rx - px, ry - py, rvx - vx, rvy - vy
