@@ -38,7 +38,6 @@ import scipy.linalg
 from offboard.config import VehicleParams
 from offboard.control.base import (
     euler_zyx_from_quat,
-    flat_axes,
     flat_feedforward,
     quat_from_euler_zyx,
     quat_from_rotmat,
