@@ -393,6 +393,10 @@ def test_battery_sag_lowers_the_top_rotor_speed_as_charge_runs_down():
         p = VEHICLE.k_m * float(np.sum(w**3)) / opts.propulsion_efficiency + opts.avionics_power_w
         assert b.voltage_v * b.current_a == pytest.approx(p, rel=1e-9)
         assert 0.0 <= b.remaining < soc
+        # V = V_oc - I R, V_oc of a 3S LiPo at that charge (4.20 V/cell full, 3.69 V/cell at 10 %)
+        v_oc = opts.battery_cells * {1.0: 4.20, 0.1: 3.69}[soc]
+        r_int = opts.battery_internal_resistance_ohm
+        assert b.voltage_v + b.current_a * r_int == pytest.approx(v_oc, abs=0.01)
     assert volts[1] < volts[0] and tops[1] < tops[0]
     assert tops[1] < VEHICLE.rotor_speed_max_rad_s
 
