@@ -38,7 +38,9 @@ class PerchSurface:
     def __post_init__(self) -> None:
         c = np.asarray(self.center_enu_m, dtype=float).reshape(3)
         s = np.asarray(self.size_m, dtype=float).reshape(2)
-        if np.any(s <= 0.0) or not np.all(np.isfinite(s)) or not np.all(np.isfinite(c)):
+        if not np.all(np.isfinite(c)):
+            raise ValueError(f"perch surface {self.name!r}: center {c.tolist()} must be finite")
+        if not (np.all(np.isfinite(s)) and np.all(s > 0.0)):
             raise ValueError(f"perch surface {self.name!r}: size {s.tolist()} must be finite and > 0")
         object.__setattr__(self, "center_enu_m", c)
         object.__setattr__(self, "size_m", s)
@@ -99,9 +101,11 @@ class GraspTarget:
     def __post_init__(self) -> None:
         c = np.asarray(self.center_enu_m, dtype=float).reshape(3)
         d = np.asarray(self.approach_direction_enu, dtype=float).reshape(3)
+        if not np.all(np.isfinite(c)):
+            raise ValueError(f"grasp target: center_enu_m {c.tolist()} must be finite")
         n = float(np.linalg.norm(d))
-        if not n > 1e-9:
-            raise ValueError("grasp target: approach_direction_enu must not be zero")
+        if not (n > 1e-9 and math.isfinite(n)):
+            raise ValueError(f"grasp target: approach_direction_enu {d.tolist()} must be finite and not zero")
         if not self.mass_kg > 0.0 or not self.capture_radius_m > 0.0 or not self.sphere_radius_m > 0.0:
             raise ValueError("grasp target: mass, sphere radius and capture radius must be > 0")
         if not 0.0 <= self.speed_min_m_s <= self.speed_max_m_s:

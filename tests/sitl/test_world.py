@@ -64,6 +64,18 @@ def test_world_rejects_duplicate_or_floor_named_surfaces():
         World(surfaces=(PerchSurface("floor", np.array([0.0, 0.0, 1.0]), np.array([1.0, 1.0])),))
 
 
+def test_non_finite_geometry_is_refused_naming_the_field():
+    """GIVEN a platform or a target whose centre holds NaN
+    WHEN built
+    THEN it refuses, naming the centre (not the size)."""
+    with pytest.raises(ValueError, match="center"):
+        PerchSurface("p", np.array([0.0, math.nan, 1.0]), np.array([1.0, 1.0]))
+    with pytest.raises(ValueError, match="center_enu_m"):
+        GraspTarget(np.array([math.inf, 0.0, 1.0]))
+    with pytest.raises(ValueError, match="approach_direction_enu"):
+        GraspTarget(np.array([0.0, 0.0, 1.0]), approach_direction_enu=np.array([math.nan, 0.0, 0.0]))
+
+
 def test_bundled_scenarios_load_with_their_geometry():
     """GIVEN the scenario files in configs/scenarios
     WHEN loaded by name
