@@ -277,12 +277,13 @@ class Allocator:
     """Wrench -> rotor speeds: inverse of eq. (3) with PX4-style sequential desaturation.
 
     Works in the force-linear actuator space ``a_i = w_i^2`` with limits
-    ``[w_min^2, w_max^2]``. Priorities (as PX4's
-    ``ControlAllocationSequentialDesaturation``, roll/pitch "airmode"):
+    ``[w_min^2, w_max^2]``. Priorities (PX4's ``ControlAllocationSequentialDesaturation``
+    steps, combined):
 
     1. mix thrust, roll and pitch; shift the collective thrust (up or down) to bring
-       saturated rotors back into range;
-    2. if that is not enough, scale back roll, then pitch;
+       saturated rotors back into range (PX4's roll/pitch airmode, ``MC_AIRMODE = 1``);
+    2. if that is not enough, scale back roll, then pitch (what PX4 does without
+       airmode, where it also never raises the thrust);
     3. add yaw, reduce yaw to fit (allowing ``yaw_headroom`` of the range above the
        top), then lower thrust only to remove what remains above the top;
     4. clip to the limits.
