@@ -179,8 +179,8 @@ class FeasibilityReport:
 # --- per-vehicle constants ---------------------------------------------------
 
 # Rows of the per-sample feature matrix built by _kernel (see there for definitions).
-_N, _COS_TILT, _F1, _F2, _X, _BETA_X, _Y, _Z, _W11, _W22, _W33, _W12, _W23, _W31 = range(14)
-_N_FEATURES = 14
+_N, _COS_TILT, _S2, _TW1, _S1, _TW2, _BS1, _BTW2, _BW31, _Y, _Z, _W11, _W22, _W33, _W12, _W23, _W31 = range(17)
+_N_FEATURES = 17
 # Rows of the output matrix: w_i^2 (4), -w_i^2 (4), u1/m, -u1/m, |Omega|^2, -cos(tilt).
 _OUT_W_SQ = slice(0, 4)
 _OUT_NEG_W_SQ = slice(4, 8)
@@ -191,7 +191,7 @@ _OUT_N, _OUT_NEG_N, _OUT_RATE_SQ, _OUT_NEG_COS_TILT = 8, 9, 10, 11
 class _VehicleConstants:
     """What the kernel needs of a vehicle, computed once.
 
-    ``output_map`` (12, 14) maps the feature rows of :func:`_kernel` to the output
+    ``output_map`` (12, 17) maps the feature rows of :func:`_kernel` to the output
     rows above. Omega' is linear in the features (eq. 22-23 and the derivative of
     eq. 21); the moments of eq. (24), ``J Omega' + Omega x J Omega``, are linear in
     Omega' and in the products Omega_i Omega_j; eq. (3) inverted with the mixer is
@@ -212,9 +212,9 @@ def _vehicle_constants(vehicle: VehicleParams) -> _VehicleConstants:
 
     # Omega' = omega_dot_map @ features (the combinations documented in _kernel).
     omega_dot_map = np.zeros((3, _N_FEATURES))
-    omega_dot_map[0, [_F1, _F2, _W23]] = (-1.0, -2.0, 1.0)
-    omega_dot_map[1, [_X, _W31]] = (1.0, 1.0)
-    omega_dot_map[2, [_BETA_X, _Y, _Z, _W12]] = (1.0, -2.0, 1.0, -1.0)
+    omega_dot_map[0, [_S2, _TW1, _W23]] = (-1.0, -2.0, 1.0)
+    omega_dot_map[1, [_S1, _TW2, _W31]] = (1.0, -2.0, -1.0)
+    omega_dot_map[2, [_BS1, _BTW2, _BW31, _Y, _Z, _W12]] = (1.0, -2.0, -2.0, -2.0, 1.0, -1.0)
 
     # (Omega x J Omega)_i = eps_ijk Omega_j J_kl Omega_l.
     levi_civita = np.zeros((3, 3, 3))
@@ -225,8 +225,8 @@ def _vehicle_constants(vehicle: VehicleParams) -> _VehicleConstants:
     for row, (j, l) in zip((_W11, _W22, _W33, _W12, _W23, _W31), ((0, 0), (1, 1), (2, 2), (0, 1), (1, 2), (2, 0))):
         gyroscopic_map[:, row] = Q[:, j, l] + (Q[:, l, j] if j != l else 0.0)
 
-    moments_map = J @ omega_dot_map + gyroscopic_map  # eq. (24), (3, 14)
-    rotor_map = mixer_inv[:, 1:] @ moments_map  # eq. (3) inverted, (4, 14)
+    moments_map = J @ omega_dot_map + gyroscopic_map  # eq. (24), (3, 17)
+    rotor_map = mixer_inv[:, 1:] @ moments_map  # eq. (3) inverted, (4, 17)
     rotor_map[:, _N] += vehicle.mass_kg * mixer_inv[:, 0]
 
     output_map = np.zeros((12, _N_FEATURES))
@@ -262,11 +262,6 @@ def _constants_for(vehicle: VehicleParams) -> _VehicleConstants:
 # --- the kernel ----------------------------------------------------------------
 
 
-def _nonzero(x: float | np.ndarray) -> bool:
-    """True if any element of x is nonzero (NaN counts as nonzero)."""
-    return bool(np.count_nonzero(x)) if isinstance(x, np.ndarray) else x != 0.0
-
-
 def _heading_frame(flat: FlatOutput):
     """r'', r''', r'''' in the heading frame C of eq. (11), and the yaw terms.
 
@@ -281,8 +276,9 @@ def _heading_frame(flat: FlatOutput):
     psi = flat.yaw_rad
     dpsi = flat.yaw_rate_rad_s
     ddpsi = flat.yaw_acceleration_rad_s2
-    if not (_nonzero(dpsi) or _nonzero(ddpsi)):
-        if not _nonzero(psi):
+    # np.count_nonzero: any element nonzero (NaN counts), for arrays and scalars alike.
+    if not (np.count_nonzero(dpsi) or np.count_nonzero(ddpsi)):
+        if not np.count_nonzero(psi):
             psi0 = 0.0
         elif not isinstance(psi, np.ndarray) or psi.ndim == 0:
             psi0 = float(psi)
@@ -326,8 +322,10 @@ def _kernel(flat: FlatOutput, consts: _VehicleConstants) -> np.ndarray:
     * ``Omega3' = beta (Omega2' - Omega3 Omega1) - Omega1 Omega2
       - 2 psi' (a / rho) (Omega2 + beta Omega3) + psi'' c n / rho^2`` (derivative of eq. 21).
 
-    These are split into the feature rows ``_F1 .. _W31`` so that every sum and constant
-    factor is absorbed by the fixed ``output_map``.
+    These are split into the feature rows ``_S2 .. _W31`` (products of at most a few
+    per-sample factors) so that every sum and constant factor is absorbed by the fixed
+    ``output_map``: e.g. ``Omega2' = S1 - 2 TW2 - W31`` with ``S1 = (b1 . s)/n``,
+    ``TW2 = (T'/n) Omega2``, ``W31 = Omega3 Omega1``.
     :func:`offboard.planner.flatness.flat_to_state` is the readable reference.
     """
     a, b, az, jx, jy, jz, sx, sy, sz, dpsi, ddpsi = _heading_frame(flat)
@@ -370,10 +368,12 @@ def _kernel(flat: FlatOutput, consts: _VehicleConstants) -> np.ndarray:
     # eq. (22-23): snap along b1 and b2, divided by n.
     snap_b1_n = (c * sx - a * sz) * inv_n_rho
     snap_b2_n = (rho_sq * sy - b * (a * sx + c * sz)) * inv_n2_rho
-    two_thrust_rate_n = thrust_rate_n + thrust_rate_n
-    x = snap_b1_n - two_thrust_rate_n * w2 - (w3w1 + w3w1)  # Omega2' - Omega3 Omega1
+    thrust_rate_w2 = thrust_rate_n * w2
     # Feature rows in the order _N .. _W31; a held heading has no _Y, _Z rows.
-    first = (n, cos_tilt, snap_b2_n, thrust_rate_n * w1, x, beta * x)
+    first = (
+        n, cos_tilt, snap_b2_n, thrust_rate_n * w1, snap_b1_n, thrust_rate_w2,
+        beta * snap_b1_n, beta * thrust_rate_w2, beta * w3w1,
+    )  # fmt: skip
     products = (w1 * w1, w2 * w2, w3 * w3, w1 * w2, w2 * w3, w3w1)
     if dpsi is None:
         return consts.output_map_held_heading @ np.array(first + products)
