@@ -33,8 +33,14 @@ Lockstep mode (``--lockstep``), the contract with the app:
   ``lockstep_stream_window_s`` of wall time. When no vehicle streams (before
   offboard starts, after the app stops) the loop does not wait for answers and
   advances at ``speed`` times real time, so it never hangs.
+* Messages that arrive while the loop waits at a sync point take effect at that
+  step. For a repeatable run the app sends everything of a tick (ODOMETRY,
+  commands) before the answering setpoint; what comes after it lands at whatever
+  step the wall clock gives.
 * Everything simulated is seeded (``--seed``: physics disturbances, mocap noise and
   faults); given the same messages at the same sync points, a run repeats exactly.
+* An app driven by another clock (MAVSDK stamps setpoints with its own uptime)
+  does not follow this contract: use real-time mode for it.
 """
 
 from __future__ import annotations
