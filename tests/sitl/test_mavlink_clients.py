@@ -24,6 +24,17 @@ KEY = bytes(range(32))
 WRONG_KEY = bytes(range(1, 33))
 
 
+async def _first(gen, predicate, timeout_s: float):
+    """The first item of an async generator satisfying ``predicate``, within ``timeout_s``."""
+
+    async def scan():
+        async for x in gen:
+            if predicate(x):
+                return x
+
+    return await asyncio.wait_for(scan(), timeout_s)
+
+
 def stream_setpoints(conn, n: int, thrust: float = 0.6, mask: int = 7, time_ms: int = 0):
     for _ in range(n):
         conn.mav.set_attitude_target_send(time_ms, 1, 1, mask, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, thrust)
@@ -409,6 +420,7 @@ def test_mavsdk_connects_arms_offboard_climbs_and_stop_holds(stub_inprocess, mav
     from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
     from mavsdk.asyncio.plugins.action import ActionAsync
     from mavsdk.asyncio.plugins.offboard import Attitude, OffboardAsync
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
     port = mav.free_udp_port()
     stub = stub_inprocess(port, "--speed", "2")
@@ -421,18 +433,16 @@ def test_mavsdk_connects_arms_offboard_climbs_and_stop_holds(stub_inprocess, mav
             system = await m.first_autopilot(timeout_s=10.0)
             assert system is not None
             action, offboard = ActionAsync(system), OffboardAsync(system)
+            telemetry = TelemetryAsync(system)
             await action.arm()
             await offboard.set_attitude(Attitude(0.0, 0.0, 0.0, 0.65))
             await offboard.start()
-            z0 = vehicle.quad.state.position_enu_m[2]
-            for _ in range(400):
-                if vehicle.quad.state.position_enu_m[2] > z0 + 0.5:
-                    break
-                await asyncio.sleep(0.025)  # yield to MAVSDK's setpoint thread while polling the condition
-            assert vehicle.quad.state.position_enu_m[2] > z0 + 0.5
+            pos = await _first(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 0.5, 20)
+            assert pos.relative_altitude_m > 0.5 and vehicle.quad.state.position_enu_m[2] > 0.5
             assert vehicle.autopilot.nav_state is NavState.OFFBOARD
             await offboard.stop()
             assert vehicle.autopilot.nav_state is NavState.AUTO_LOITER
+            assert await _first(telemetry.subscribe_flight_mode(), lambda f: f.name == "HOLD", 10)
 
     asyncio.run(asyncio.wait_for(fly(), 60))
 
@@ -603,14 +613,6 @@ def test_mavsdk_takeoff_land_and_telemetry(stub_inprocess, mav):
     stub = stub_inprocess(port, "--speed", "4")
     vehicle = stub.vehicle
 
-    async def first(gen, predicate, timeout_s):
-        async def scan():
-            async for x in gen:
-                if predicate(x):
-                    return x
-
-        return await asyncio.wait_for(scan(), timeout_s)
-
     async def go():
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         async with Mavsdk(cfg) as m:
@@ -618,17 +620,17 @@ def test_mavsdk_takeoff_land_and_telemetry(stub_inprocess, mav):
             system = await m.first_autopilot(timeout_s=10.0)
             action, telemetry = ActionAsync(system), TelemetryAsync(system)
             # what MAVSDK's examples wait for before arming
-            health = await first(telemetry.subscribe_health(), lambda h: h.is_armable, 10)
+            health = await _first(telemetry.subscribe_health(), lambda h: h.is_armable, 10)
             assert health.is_global_position_ok and health.is_home_position_ok and health.is_local_position_ok
             await action.arm()
-            assert await first(telemetry.subscribe_armed(), bool, 10)
+            assert await _first(telemetry.subscribe_armed(), bool, 10)
             await action.takeoff()
-            pos = await first(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 2.3, 20)
+            pos = await _first(telemetry.subscribe_position(), lambda p: p.relative_altitude_m > 2.3, 20)
             assert abs(pos.relative_altitude_m - 2.5) < 0.3
-            assert await first(telemetry.subscribe_in_air(), bool, 10)
-            assert await first(telemetry.subscribe_flight_mode(), lambda f: f.name == "HOLD", 10)
+            assert await _first(telemetry.subscribe_in_air(), bool, 10)
+            assert await _first(telemetry.subscribe_flight_mode(), lambda f: f.name == "HOLD", 10)
             await action.land()
-            assert await first(telemetry.subscribe_armed(), lambda a: not a, 30) is False
+            assert await _first(telemetry.subscribe_armed(), lambda a: not a, 30) is False
 
     asyncio.run(asyncio.wait_for(go(), 90))
     assert vehicle.autopilot.landed and vehicle.quad.state.position_enu_m[2] < 0.05
