@@ -30,7 +30,9 @@ Lockstep mode (``--lockstep``), the contract with the app:
   still silent. A lost capture (dropout, also one published as NaN) is no sync
   point: nothing waits for it.
 * A vehicle is streaming while it received a SET_ATTITUDE_TARGET within the last
-  ``lockstep_stream_window_s`` of wall time. When no vehicle streams (before
+  ``lockstep_stream_window_s`` of wall time. After 20 missed deadlines in a row
+  its setpoints evidently follow another clock: the loop stops waiting for it
+  (and says so on stderr) until one of them answers a sync point again. When no vehicle streams (before
   offboard starts, after the app stops) the loop does not wait for answers and
   advances at ``speed`` times real time, so it never hangs.
 * Messages that arrive while the loop waits at a sync point take effect at that
@@ -252,6 +254,7 @@ class VehicleSim:
         self.last_setpoint_wall_s: float | None = None
         self.last_setpoint_ms: int = -1
         self.missed_deadlines = 0
+        self.consecutive_misses = 0
         self.setpoints_received = 0
         self.gripper_closed = True
         self._vision_warn_next_s = -math.inf
@@ -579,24 +582,45 @@ class Simulation:
             now = time.monotonic()
             self._poll_all(now)
 
+    #: after this many missed deadlines in a row a vehicle's setpoints evidently do not follow the
+    #: contract (e.g. MAVSDK's own clock): the loop stops waiting for it until it answers again
+    LOCKSTEP_GIVE_UP_MISSES = 20
+
     def _lockstep_wait(self, t: float, sync: list[tuple["VehicleSim", int]]) -> None:
         now = time.monotonic()
         window = self.sim.lockstep_stream_window_s
-        pending = [(v, ms) for v, ms in sync if v.streaming(now, window)]
+        pending = []
+        for v, ms in sync:
+            if v.answered(ms):
+                v.consecutive_misses = 0
+            elif v.streaming(now, window) and v.consecutive_misses < self.LOCKSTEP_GIVE_UP_MISSES:
+                pending.append((v, ms))
         if not pending:
-            if not self._engaged(now):
+            if not any(
+                v.streaming(now, window) and v.consecutive_misses < self.LOCKSTEP_GIVE_UP_MISSES for v in self.vehicles
+            ):
                 self._pace_to(t)
             return
         self._pace = None  # idle pacing restarts from here when the stream stops
         deadline = now + self.sim.lockstep_answer_timeout_s
         while not self.stopped:
             pending = [(v, ms) for v, ms in pending if not v.answered(ms)]
+            for v, ms in sync:
+                if v.answered(ms):
+                    v.consecutive_misses = 0
             if not pending:
                 return
             now = time.monotonic()
             if now >= deadline:
                 for v, _ in pending:
                     v.missed_deadlines += 1
+                    v.consecutive_misses += 1
+                    if v.consecutive_misses == self.LOCKSTEP_GIVE_UP_MISSES:
+                        print(
+                            f"sitl_stub: vehicle {v.index}: {v.consecutive_misses} lockstep deadlines missed in a row; "
+                            "not waiting for it until a setpoint answers a pose (time_boot_ms = pose time)",
+                            file=sys.stderr,
+                        )
                 return
             self._wait_io(deadline - now)
             self._poll_all(time.monotonic())

@@ -694,3 +694,22 @@ def test_lockstep_with_mocap_latency_and_nan_dropouts_misses_no_deadline(tmp_pat
     r = run(duration_s=2.0, transport="zenoh", extra_args=("--mocap-config", str(cfg), "--seed", "3"))
     assert r["missed_deadlines"] == 0
     assert abs(r["final_altitude_m"] - 1.0) < 0.35
+
+
+def test_lockstep_stops_waiting_for_a_client_on_another_clock(stub_inprocess, mav_client, mav):
+    """GIVEN lockstep and a client streaming setpoints stamped time_boot_ms = 0 (its own clock, never
+    answering) WHEN it keeps streaming THEN after 20 missed deadlines the loop stops waiting: simulated
+    time runs on and the miss count stays at 20."""
+    conn, port = mav_client()
+    stub = stub_inprocess(port, "--lockstep", "--speed", "8")
+    assert conn.wait_heartbeat(timeout=10) is not None
+    v = stub.vehicle
+
+    def stream_and_check():
+        conn.mav.set_attitude_target_send(0, 1, 1, 7, [1.0, 0, 0, 0], 0, 0, 0, 0.1)
+        return v.consecutive_misses >= 20
+
+    assert mav.wait_until(stream_and_check, 20)
+    t0 = stub.sim.t_s
+    assert mav.wait_until(lambda: stream_and_check() and stub.sim.t_s > t0 + 1.0, 20)
+    assert v.missed_deadlines == 20
