@@ -612,3 +612,12 @@ def test_odometry_estimator_types_as_px4(estimator_type, fused, text):
     texts = [o.text for o in ap.drain() if isinstance(o, StatusText)]
     if text is not None:
         assert any(text in t for t in texts)
+
+
+@pytest.mark.parametrize("path", sorted((__import__("offboard.config").config.CONFIG_DIR / "sitl").glob("*.toml")))
+def test_every_shipped_sitl_config_loads(path):
+    """GIVEN each file in configs/sitl WHEN loaded THEN it validates (no typo, every value in bounds)."""
+    from sitl_stub.sim import load_sitl_config
+
+    c = load_sitl_config(path)
+    assert c.inner_loop.law in ("se3", "px4")
