@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from offboard import frames
+from offboard.config import CONFIG_DIR
 from sitl_stub.autopilot import (
     MAV_CMD,
     MAV_RESULT,
@@ -614,7 +615,7 @@ def test_odometry_estimator_types_as_px4(estimator_type, fused, text):
         assert any(text in t for t in texts)
 
 
-@pytest.mark.parametrize("path", sorted((__import__("offboard.config").config.CONFIG_DIR / "sitl").glob("*.toml")))
+@pytest.mark.parametrize("path", sorted((CONFIG_DIR / "sitl").glob("*.toml")), ids=lambda p: p.stem)
 def test_every_shipped_sitl_config_loads(path):
     """GIVEN each file in configs/sitl WHEN loaded THEN it validates (no typo, every value in bounds)."""
     from sitl_stub.sim import load_sitl_config
