@@ -32,7 +32,6 @@ import threading
 from collections import deque
 from dataclasses import dataclass, field
 
-import numpy as np
 import zenoh
 
 from offboard.types import Pose
@@ -396,7 +395,7 @@ class MocapInput:
         if len(self._queue) >= self.validation.queue_size:
             self._queue.popleft()
             self._reject_locked(RejectReason.QUEUE_FULL)
-        self._queue.append(Pose(msg.t_s, np.array(msg.position_enu_m), np.array(msg.attitude_q_enu_flu)))
+        self._queue.append(msg.to_pose())
         waiter, self._waiter = self._waiter, None
         return waiter
 
