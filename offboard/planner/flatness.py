@@ -92,15 +92,17 @@ class FlatState:
     def euler_zyx_rad(self) -> np.ndarray:
         """Roll, pitch, yaw (phi, theta, psi) of ``R = Rz(psi) Ry(theta) Rx(phi)`` (eq. 14), rad, (N, 3).
 
-        Pitch is in [-pi/2, pi/2], roll and yaw in (-pi, pi] (as
-        :func:`offboard.frames.euler_zyx_from_rotmat`). The yaw equals the flat
+        Pitch is in [-pi/2, pi/2], roll and yaw in (-pi, pi]. The yaw equals the flat
         output psi (wrapped) while b3 points up (b3 . a3 > 0); with b3 pointing down
-        eq. (11) flips b1 and the Z-Y-X yaw is psi + pi.
+        eq. (11) flips b1 and the Z-Y-X yaw is psi + pi. At pitch +-pi/2 (b1 vertical,
+        gimbal lock) only yaw -+ roll is defined: roll is set to 0 there.
         """
         R = self.rotation
-        roll = np.arctan2(R[:, 2, 1], R[:, 2, 2])
-        pitch = -np.arcsin(np.clip(R[:, 2, 0], -1.0, 1.0))
-        yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
+        # atan2 rather than asin: accurate near +-pi/2 too.
+        pitch = np.arctan2(-R[:, 2, 0], np.hypot(R[:, 0, 0], R[:, 1, 0]))
+        locked = np.hypot(R[:, 2, 1], R[:, 2, 2]) < 1e-12
+        roll = np.where(locked, 0.0, np.arctan2(R[:, 2, 1], R[:, 2, 2]))
+        yaw = np.where(locked, np.arctan2(-R[:, 0, 1], R[:, 1, 1]), np.arctan2(R[:, 1, 0], R[:, 0, 0]))
         return np.stack([roll, pitch, yaw], axis=1)
 
 

@@ -222,6 +222,20 @@ def test_euler_property_matches_rotation():
         np.testing.assert_allclose(Rotation.from_euler("ZYX", [psi, theta, phi]).as_matrix(), R, atol=1e-13)
 
 
+@pytest.mark.parametrize("yaw", [0.0, 0.3, -2.0])
+def test_euler_property_at_gimbal_lock(yaw):
+    """GIVEN horizontal thrust along c1 (b3 = c1, so b1 = c2 x b3 = -a3: pitch +90 deg, gimbal lock,
+    with rounding noise in the entries that atan2(R21, R22) would amplify) WHEN the Euler angles
+    are read THEN pitch is pi/2 and the angles still rebuild R (eq. 14)."""
+    g = HUMMINGBIRD.gravity_m_s2
+    acc = np.array([5.0 * math.cos(yaw), 5.0 * math.sin(yaw), -g])
+    flat = FlatOutput(0.0, np.zeros(3), np.zeros(3), acc, np.zeros(3), np.zeros(3), yaw)
+    state = flat_to_state(flat, HUMMINGBIRD)
+    phi, theta, psi = state.euler_zyx_rad[0]
+    assert theta == pytest.approx(math.pi / 2, abs=1e-12)
+    np.testing.assert_allclose(Rotation.from_euler("ZYX", [psi, theta, phi]).as_matrix(), state.rotation[0], atol=1e-12)
+
+
 @pytest.mark.parametrize("name", sorted(VEHICLES))
 @pytest.mark.parametrize("seed", [3, 11])
 def test_inputs_reproduce_the_trajectory_through_eq4_and_eq5(name, seed):
