@@ -70,8 +70,9 @@ map's rotor speeds) is integrated to RK4 accuracy; an array is held (zero-order 
 from __future__ import annotations
 
 import bisect
+import dataclasses
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
@@ -196,6 +197,10 @@ class PhysicsOptions:
         for name, ok in checks:
             if not ok:
                 raise ValueError(f"PhysicsOptions.{name} = {getattr(self, name)!r} is out of range")
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, float) and not math.isfinite(v):  # inf passes the bounds above
+                raise ValueError(f"PhysicsOptions.{f.name} = {v!r} is not finite")
 
     @classmethod
     def ideal(cls, **overrides) -> "PhysicsOptions":

@@ -175,6 +175,15 @@ def test_refused_commands_do_not_move_the_clock():
     assert quad.t_s == pytest.approx(0.014, abs=1e-12)
 
 
+@pytest.mark.parametrize("name", ["rotor_radius_m", "max_step_s", "battery_capacity_mah", "pendulum_damping_n_s_m"])
+def test_infinite_options_are_refused_by_name(name):
+    """GIVEN an option set to inf (which passes a '> 0' bound)
+    WHEN PhysicsOptions is built
+    THEN it raises naming the option, instead of NaN thrust or a stuck battery later."""
+    with pytest.raises(ValueError, match=f"PhysicsOptions.{name}"):
+        PhysicsOptions(**{name: math.inf})
+
+
 def mixer_output(w: np.ndarray) -> np.ndarray:
     return VEHICLE.mixer @ (w * w)
 
