@@ -179,8 +179,10 @@ class FeasibilityReport:
 # --- per-vehicle constants ---------------------------------------------------
 
 # Rows of the per-sample feature matrix built by _kernel (see there for definitions).
-_N, _COS_TILT, _S2, _TW1, _S1, _TW2, _BS1, _BTW2, _BW31, _Y, _Z, _W11, _W22, _W33, _W12, _W23, _W31 = range(17)
+# The yaw-rate rows _Y, _Z come last: a held heading uses the first _N_HELD rows only.
+_N, _COS_TILT, _S2, _TW1, _S1, _TW2, _BS1, _BTW2, _BW31, _W11, _W22, _W33, _W12, _W23, _W31, _Y, _Z = range(17)
 _N_FEATURES = 17
+_N_HELD = 15
 # Rows of the output matrix: w_i^2 (4), -w_i^2 (4), u1/m, -u1/m, |Omega|^2, -cos(tilt).
 _OUT_W_SQ = slice(0, 4)
 _OUT_NEG_W_SQ = slice(4, 8)
@@ -203,7 +205,7 @@ class _VehicleConstants:
     gravity_m_s2: float
     mass_kg: float
     output_map: np.ndarray
-    output_map_held_heading: np.ndarray  # the same without the yaw-rate columns _Y, _Z
+    output_map_held_heading: np.ndarray  # its first _N_HELD columns (no yaw-rate terms)
 
 
 def _vehicle_constants(vehicle: VehicleParams) -> _VehicleConstants:
@@ -242,7 +244,7 @@ def _vehicle_constants(vehicle: VehicleParams) -> _VehicleConstants:
         gravity_m_s2=vehicle.gravity_m_s2,
         mass_kg=vehicle.mass_kg,
         output_map=output_map,
-        output_map_held_heading=np.delete(output_map, [_Y, _Z], axis=1),
+        output_map_held_heading=output_map[:, :_N_HELD].copy(),
     )
 
 
@@ -368,18 +370,29 @@ def _kernel(flat: FlatOutput, consts: _VehicleConstants) -> np.ndarray:
     # eq. (22-23): snap along b1 and b2, divided by n.
     snap_b1_n = (c * sx - a * sz) * inv_n_rho
     snap_b2_n = (rho_sq * sy - b * (a * sx + c * sz)) * inv_n2_rho
-    thrust_rate_w2 = thrust_rate_n * w2
-    # Feature rows in the order _N .. _W31; a held heading has no _Y, _Z rows.
-    first = (
-        n, cos_tilt, snap_b2_n, thrust_rate_n * w1, snap_b1_n, thrust_rate_w2,
-        beta * snap_b1_n, beta * thrust_rate_w2, beta * w3w1,
-    )  # fmt: skip
-    products = (w1 * w1, w2 * w2, w3 * w3, w1 * w2, w2 * w3, w3w1)
+    # The feature rows, written in place (cheaper than stacking temporaries).
+    features = np.empty((_N_FEATURES if dpsi is not None else _N_HELD, n.shape[0]))
+    mul = np.multiply
+    features[_N] = n
+    features[_COS_TILT] = cos_tilt
+    features[_S2] = snap_b2_n
+    mul(thrust_rate_n, w1, features[_TW1])
+    features[_S1] = snap_b1_n
+    thrust_rate_w2 = mul(thrust_rate_n, w2, features[_TW2])
+    mul(beta, snap_b1_n, features[_BS1])
+    mul(beta, thrust_rate_w2, features[_BTW2])
+    mul(beta, w3w1, features[_BW31])
+    mul(w1, w1, features[_W11])
+    mul(w2, w2, features[_W22])
+    mul(w3, w3, features[_W33])
+    mul(w1, w2, features[_W12])
+    mul(w2, w3, features[_W23])
+    features[_W31] = w3w1
     if dpsi is None:
-        return consts.output_map_held_heading @ np.array(first + products)
-    yaw_rate_term = dpsi * (a * inv_rho) * (w2 + w3 * beta)  # _Y
-    yaw_acc_term = ddpsi * cn_rho_sq  # _Z
-    return consts.output_map @ np.array(first + (yaw_rate_term, yaw_acc_term) + products)
+        return consts.output_map_held_heading @ features
+    mul(dpsi * (a * inv_rho), w2 + w3 * beta, features[_Y])
+    mul(ddpsi, cn_rho_sq, features[_Z])
+    return consts.output_map @ features
 
 
 def check_feasibility(
