@@ -34,10 +34,10 @@ from offboard.frames import quat_to_rotmat
 from offboard.types import AttitudeThrust, FlatOutput, VehicleState
 
 
-def _fit_scale(level: np.ndarray, delta: np.ndarray, lo: float, hi: float) -> float:
+def _fit_scale(level, delta, lo: float, hi: float) -> float:
     """Largest k in [0, 1] with lo <= level + k delta <= hi for every rotor."""
     k = 1.0
-    for a, d in zip(level.tolist(), delta.tolist()):
+    for a, d in zip(level, delta):
         if d > 0.0:
             k = min(k, max(0.0, (hi - a) / d))
         elif d < 0.0:
@@ -60,6 +60,8 @@ class RigidBody:
         self.airmode = airmode
         self.mixer = vehicle.mixer
         self.mixer_inv = np.linalg.inv(self.mixer)
+        self._mixer_inv_rows = tuple(tuple(r) for r in self.mixer_inv.tolist())
+        self._mixer_rows = tuple(tuple(r) for r in self.mixer.tolist())
         self.w2_min = vehicle.rotor_speed_min_rad_s**2
         self.w2_max = vehicle.rotor_speed_max_rad_s**2
         qn = np.asarray(q, dtype=float)
@@ -93,28 +95,32 @@ class RigidBody:
         may also rise to make room at the bottom, without it roll and pitch are
         scaled down instead; yaw gets what is left.
         """
+        m1, m2, m3 = (float(x) for x in moments)
         if not self.rotor_limits:
-            return (float(u1), *map(float, moments))
+            return float(u1), m1, m2, m3
         lo, hi = self.w2_min, self.w2_max
-        Minv = self.mixer_inv
-        base = Minv[:, 0] * u1
-        rp = Minv[:, 1] * moments[0] + Minv[:, 2] * moments[1]
-        yaw = Minv[:, 3] * moments[2]
-        spread = rp.max() - rp.min()
+        cols = self._mixer_inv_rows
+        base = [r[0] * u1 for r in cols]
+        rp = [r[1] * m1 + r[2] * m2 for r in cols]
+        yaw = [r[3] * m3 for r in cols]
+        spread = max(rp) - min(rp)
         if spread > hi - lo:  # more differential than the rotors span: scale roll/pitch
-            rp = rp * ((hi - lo) / spread)
-        over = (base + rp).max() - hi
+            k = (hi - lo) / spread
+            rp = [x * k for x in rp]
+        over = max(b + x for b, x in zip(base, rp)) - hi
         if over > 0.0:  # thrust is lowered to make room at the top
-            base = base - over
+            base = [b - over for b in base]
         if self.airmode:  # MC_AIRMODE roll/pitch: thrust may also rise to make room at the bottom
-            under = lo - (base + rp).min()
+            under = lo - min(b + x for b, x in zip(base, rp))
             if under > 0.0:
-                base = base + under
-        base = np.clip(base, lo, hi)
-        rp = rp * _fit_scale(base, rp, lo, hi)  # what still does not fit: roll/pitch give way
-        yaw = yaw * _fit_scale(base + rp, yaw, lo, hi)
-        w2 = np.clip(base + rp + yaw, lo, hi)
-        return tuple((self.mixer @ w2).tolist())
+                base = [b + under for b in base]
+        base = [lo if b < lo else hi if b > hi else b for b in base]
+        k = _fit_scale(base, rp, lo, hi)  # what still does not fit: roll/pitch give way
+        level = [b + k * x for b, x in zip(base, rp)]
+        k = _fit_scale(level, yaw, lo, hi)
+        w2 = [a + k * y for a, y in zip(level, yaw)]
+        w2 = [lo if w < lo else hi if w > hi else w for w in w2]
+        return tuple(sum(c * w for c, w in zip(row, w2)) for row in self._mixer_rows)
 
     def step(self, dt: float, u1: float, moments) -> None:
         u1, m1, m2, m3 = self.saturate(u1, moments)
