@@ -83,11 +83,12 @@ UPSET_CASES = [
 ]
 
 
-def _upset_run(vehicle_name, name, inner, angle_deg=150.0):
+def _upset_run(vehicle_name, name, inner, angle_deg=150.0, airmode=True):
     v, g = vehicle_and_gains(vehicle_name)
     q0 = rotmat_to_quat(rotation_about((1.0, 0.4, 0.0), math.radians(angle_deg)))
     c = make_controller(name, v, g)
-    log = simulate(v, g, c, hover_reference([0, 0, 3.0]), 6.0, RigidBody(v, [0.0, 0.0, 3.0], q=q0), inner=inner)
+    body = RigidBody(v, [0.0, 0.0, 3.0], q=q0, airmode=airmode)
+    log = simulate(v, g, c, hover_reference([0, 0, 3.0]), 6.0, body, inner=inner)
     tilt = np.degrees(log.tilt_rad)
     recovered = bool(tilt[-1] < 2.0 and log.position_error_m[-1] < 0.05)
     return log, {
@@ -121,4 +122,16 @@ def test_record_what_pid_and_lqr_do_after_a_150_degree_error(vehicle_name, name,
         record_property(k, val)
     with capsys.disabled():
         print(f"\n150 deg upset, {vehicle_name}, {name} + {inner} inner loop: {rec}")
+    assert np.all(np.isfinite(log.position_m))
+
+
+@pytest.mark.parametrize("vehicle_name", VEHICLES)
+def test_record_se3_upset_without_airmode(vehicle_name, record_property, capsys):
+    """GIVEN the 150 deg upset and a mixer that may not raise thrust (PX4 airmode off) WHEN SE(3) flies THEN the outcome
+    is recorded: eq. (53) commands eps while inverted, which leaves the rotors little differential to turn with."""
+    log, rec = _upset_run(vehicle_name, "se3", "se3", airmode=False)
+    for k, val in rec.items():
+        record_property(k, val)
+    with capsys.disabled():
+        print(f"\n150 deg upset, {vehicle_name}, se3 + se3, airmode off: {rec}")
     assert np.all(np.isfinite(log.position_m))
