@@ -53,6 +53,7 @@ import signal
 import struct
 import sys
 import time
+from collections import deque
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Protocol
@@ -258,7 +259,7 @@ class VehicleSim:
         self.setpoints_received = 0
         self.gripper_closed = True
         self._vision_warn_next_s = -math.inf
-        self.statustexts: list[StatusText] = []
+        self.statustexts: deque[StatusText] = deque(maxlen=1000)  # the latest texts, for tests and tools
         self._demand = None
 
     # messages ---------------------------------------------------------------------
