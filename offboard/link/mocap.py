@@ -96,7 +96,10 @@ class MocapValidation:
         time_resolution_s: two capture times closer than this are the same capture
             (e.g. binary and ROS copies, whose stamps differ by ns rounding), s.
         reacquire_after: after this many outliers in a row, the next sample is accepted
-            as the new reference (a wrong first fix must not lock the stream out forever).
+            as the new reference (a wrong first fix must not lock the stream out forever);
+            likewise after this many capture times in a row that do not increase, the
+            stream is taken to have restarted (a mocap or simulator restart resets its
+            clock) and the sample starts a new stream.
         queue_size: poses buffered for a slow consumer (the newest are kept).
     """
 
@@ -131,7 +134,9 @@ class MocapValidator:
         self.last_t_s: float | None = None
         self.last_position_enu_m: tuple[float, float, float] | None = None
         self.consecutive_outliers = 0
+        self.consecutive_not_increasing = 0
         self.reacquired = 0
+        self.restarts = 0
 
     def check(
         self, t_s: float, position_enu_m: tuple[float, float, float], sample_vehicle_hash: int = 0
@@ -141,10 +146,17 @@ class MocapValidator:
         if sample_vehicle_hash and self.expected_vehicle_hash and sample_vehicle_hash != self.expected_vehicle_hash:
             return RejectReason.WRONG_VEHICLE
         last_t = self.last_t_s
+        if last_t is not None and t_s - last_t <= v.time_resolution_s:
+            # Duplicates (both formats) and reordered samples alternate with accepted
+            # ones; only a run of them means the source's clock went back.
+            self.consecutive_not_increasing += 1
+            if self.consecutive_not_increasing <= v.reacquire_after:
+                return RejectReason.NOT_INCREASING
+            self.restarts += 1
+            last_t = None
+        self.consecutive_not_increasing = 0
         if last_t is not None:
             dt = t_s - last_t
-            if dt <= v.time_resolution_s:
-                return RejectReason.NOT_INCREASING
             lx, ly, lz = self.last_position_enu_m
             x, y, z = position_enu_m
             jump2 = (x - lx) ** 2 + (y - ly) ** 2 + (z - lz) ** 2
@@ -172,6 +184,9 @@ class MocapStats:
         missed: binary sequence numbers never received (gaps), i.e. publisher-side dropouts
             or transport losses; not counted for ROS 2 samples, which carry no sequence.
         reacquired: times the outlier check was reset after ``reacquire_after`` outliers.
+        restarts: times the stream's clock went back (``reacquire_after`` non-increasing
+            capture times in a row) and a new stream was started; the queue of the old
+            one is dropped, so the consumer sees the new clock from then on.
         last_error: message of the last decoding error, for diagnosis.
     """
 
@@ -181,6 +196,7 @@ class MocapStats:
     rejected: dict[RejectReason, int] = field(default_factory=dict)
     missed: int = 0
     reacquired: int = 0
+    restarts: int = 0
     last_error: str = ""
 
     def rejected_count(self, reason: RejectReason) -> int:
@@ -340,6 +356,7 @@ class MocapInput:
                 rejected=dict(self._rejected),
                 missed=c["missed"],
                 reacquired=self._validator.reacquired,
+                restarts=self._validator.restarts,
                 last_error=self._last_error,
             )
 
@@ -385,10 +402,15 @@ class MocapInput:
             self._last_error = str(e)
             self._reject_locked(_WIRE_REASON.get(e.kind, RejectReason.MALFORMED))
             return None
+        restarts = self._validator.restarts
         reason = self._validator.check(msg.t_s, msg.position_enu_m, vhash)
         if reason is not None:
             self._reject_locked(reason)
             return None
+        if self._validator.restarts != restarts:
+            # A new stream: forget the old clock (staleness reference, queued poses).
+            self._newest_t_s = -math.inf
+            self._queue.clear()
         self._counts["accepted"] += 1
         if msg.t_s > self._newest_t_s:
             self._newest_t_s = msg.t_s

@@ -478,3 +478,48 @@ def test_mocap_options_file(tmp_path):
         load_mocap_options(f)
     with pytest.raises(ValueError, match="seed"):
         MocapOptions(seed=-1)
+
+
+def test_validator_starts_a_new_stream_when_the_clock_goes_back_for_good():
+    """GIVEN a stream at t = 100 s WHEN its source restarts at t = 0 THEN the first
+    reacquire_after samples are rejected as not increasing, the next starts a new stream
+    (counted), and the stream goes on from the new clock; a lone duplicate never does."""
+    v = MocapValidator(MocapValidation(reacquire_after=3))
+    assert v.check(100.0, (0.0, 0.0, 1.0)) is None
+    assert v.check(100.0, (0.0, 0.0, 1.0)) is RejectReason.NOT_INCREASING  # a duplicate ...
+    assert v.check(100.005, (0.0, 0.0, 1.0)) is None  # ... between good samples: no restart
+    for t in (0.005, 0.010, 0.015):
+        assert v.check(t, (0.0, 0.0, 1.0)) is RejectReason.NOT_INCREASING
+    assert v.restarts == 0
+    assert v.check(0.020, (0.0, 0.0, 1.0)) is None
+    assert v.restarts == 1
+    assert v.check(0.025, (0.0, 0.0, 1.0)) is None
+
+
+@async_test
+async def test_a_restarted_simulator_is_followed_after_a_few_rejected_samples(link):
+    """GIVEN poses delivered up to t = 0.2 s WHEN the publisher restarts its clock at 0
+    THEN after reacquire_after rejections the new stream's poses arrive, none is lost as
+    stale against the old clock, and stats count one restart."""
+    sim, app, prefix = link
+    validation = MocapValidation(reacquire_after=5)
+    pub = MocapPublisher(sim, VEHICLE, MocapOptions(rate_hz=200.0), key_prefix=prefix)
+    async with MocapInput(app, VEHICLE, key_prefix=prefix, validation=validation) as mocap:
+        _start(pub, mocap)
+        await _lockstep(pub, mocap, duration_s=0.2, world=hover)
+        pub.close()
+        pub = MocapPublisher(sim, VEHICLE, MocapOptions(rate_hz=200.0), key_prefix=prefix)
+        assert pub.wait_for_subscribers(TIMEOUT_S)
+        sent = []
+        for t in _ticks(0.1):
+            sent += pub.on_tick(t, hover(t))
+        await mocap.wait_until_received(40 + len(sent), TIMEOUT_S)
+        got = [await mocap.next_pose(TIMEOUT_S) for _ in range(len(sent) - 5)]
+        stats = mocap.stats()
+    pub.close()
+    # The restarted stream's first five captures (t = 0 .. 0.02 s) are not increasing
+    # after 0.195 s; the sixth starts the new stream.
+    assert stats.rejected_count(RejectReason.NOT_INCREASING) == 5
+    assert stats.restarts == 1
+    assert stats.rejected_count(RejectReason.STALE) == 0
+    assert [p.t_s for p in got] == sent[5:]
