@@ -523,3 +523,10 @@ async def test_a_restarted_simulator_is_followed_after_a_few_rejected_samples(li
     assert stats.restarts == 1
     assert stats.rejected_count(RejectReason.STALE) == 0
     assert [p.t_s for p in got] == sent[5:]
+
+
+def test_bundled_mocap_configs_load():
+    """GIVEN the bundled configs/mocap files THEN each loads by name; perfect is noise-free."""
+    perfect, vicon = load_mocap_options("perfect"), load_mocap_options("vicon")
+    assert (perfect.position_noise_std_m, perfect.dropout_probability, perfect.latency_s) == (0.0, 0.0, 0.0)
+    assert vicon.position_noise_std_m > 0 and 0 < vicon.dropout_probability < 0.05
