@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import json
+import os
 import sys
 from typing import Any
 
@@ -147,6 +148,9 @@ def run(repeats: int = 2000, vehicle: str = "hummingbird") -> dict[str, Any]:
     status = _rotorpy_status()
     rotorpy: dict[str, Any] = {"status": status, "issue_measured_us": ROTORPY_MEASURED_US}
     if status == "installed":
+        from importlib.metadata import version
+
+        rotorpy["version"] = version("rotorpy")
         t = measure(_rotorpy_call(state, ref), repeats=repeats, warmup=warmup)
         rotorpy.update(t.as_dict())
     out["rotorpy"] = rotorpy
@@ -167,7 +171,8 @@ def _table(result: dict[str, Any]) -> str:
     rp = result["rotorpy"]
     if rp["status"] == "installed":
         lines.append(
-            f"| RotorPy `SE3Control.update` (peer, same run) | {rp['median_us']:.2f} | {rp['min_us']:.2f} | {rp['max_us']:.1f} | |"
+            f"| RotorPy {rp['version']} `SE3Control.update` (peer, same run) | {rp['median_us']:.2f} | {rp['min_us']:.2f} "
+            f"| {rp['max_us']:.1f} | |"
         )
     else:
         lines.append("| RotorPy `SE3Control.update` (peer) | not installed | | | |")
@@ -186,7 +191,8 @@ def _docs_body(result: dict[str, Any]) -> str:
             _table(result),
             "",
             f"Machine: {m['cpu']}, {m['cores']} cores ({result.get('pinning', '')}), {m['os']}, "
-            f"Python {m['python']}, numpy {m['numpy']}; {m['date']}.",
+            f"Python {m['python']}, numpy {m['numpy']}; {m['date']}; 1-minute load average "
+            f"{result.get('load_average_1min', 'n/a')} when the run started (other work on the machine inflates every row alike).",
         ]
     )
 
@@ -202,8 +208,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
     pinning = pin_to_one_core()
+    load_before = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     result = run(args.repeats, args.vehicle)
     result["pinning"] = pinning
+    result["load_average_1min"] = round(load_before, 2)
     result["machine"] = machine()
     if not args.no_docs:
         result["docs"] = str(update_docs_section("Control", _docs_body(result)))
