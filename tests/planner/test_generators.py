@@ -38,7 +38,7 @@ LOOSE_LIMITS = {"velocity_m_s": 50.0}  # never reached by the problems below: in
 
 # (method, order); OSQP always gets the loose (inactive) velocity bound.
 METHOD_ORDERS = [("euler-lagrange", 7)] + [(m, o) for m in ("qp", "osqp") for o in (7, 9, 11, 13)]
-SINGLE_SEGMENT_CASES = [c for c in METHOD_ORDERS if c != ("osqp", 7)]
+SINGLE_SEGMENT_CASES = METHOD_ORDERS  # osqp at order 7: the fully pinned segment leaves OSQP no unknowns
 
 
 def _rest(**extra):

@@ -98,6 +98,7 @@ CASES = [
     ("unknown-top", _set(["velocity_limit"], 2.0), "qp", "velocity_limit", "unknown key"),
     ("unknown-waypoint", _set(["waypoints", 1, "vel"], _zero()), "qp", "waypoints[1].vel", "unknown key"),
     ("unknown-limit", _set(["limits"], {"velocity": 2.0}), "osqp", "limits.velocity", "unknown key"),
+    ("unknown-time-allocation", _set(["time_allocation"], {"wieght": 5.0}), "qp", "time_allocation.wieght", "unknown key"),
     # structure
     ("spec-list", None, "qp", "spec", "table"),
     ("waypoints-missing", _delete(["waypoints"]), "qp", "waypoints", "at least 2"),
@@ -114,6 +115,7 @@ CASES = [
     ("velocity-bound-2", _set(["limits"], {"velocity_m_s": [1.0, 1.0]}), "osqp", "limits.velocity_m_s", "3 numbers"),
     ("box-inverted", _set(["limits"], {"position_min_m": [0, 0, 0], "position_max_m": [5, 0, 5]}), "osqp", "limits.position_min_m", "below"),
     ("thrust-not-bool", _set(["limits"], {"thrust": "yes"}), "osqp", "limits.thrust", "true or false"),
+    ("samples-1", _set(["limits"], {"velocity_m_s": 5.0, "samples_per_segment": 1}), "osqp", "limits.samples_per_segment", "[2, 200]"),
     ("weight-negative", _set(["time_allocation"], {"weight": -1.0}), "qp", "time_allocation.weight", "> 0"),
     ("min-segment-zero", _set(["time_allocation"], {"min_segment_s": 0.0}), "qp", "time_allocation.min_segment_s", "> 0"),
     ("vehicle-number", _set(["vehicle"], 3), "qp", "vehicle", "config name"),
@@ -269,6 +271,16 @@ def test_velocity_bound_too_low_to_reach_the_waypoints_in_time_is_infeasible():
     message = str(info.value)
     assert message.startswith("limits:")
     assert "infeasible" in message and "velocity_m_s" in message
+
+
+def test_unknown_vehicle_with_thrust_limits_is_a_plan_error_naming_vehicle():
+    """GIVEN the grasp with vehicle "no-such-quad" and limits.thrust (the vehicle is needed)
+    WHEN planned by OSQP
+    THEN PlanError whose message starts with 'vehicle:'.
+    """
+    spec = grasp_spec() | {"vehicle": "no-such-quad", "limits": {"thrust": True}}
+    with pytest.raises(PlanError, match=r"^vehicle:"):
+        plan(spec, "osqp")
 
 
 def test_plan_error_is_a_value_error():
