@@ -66,6 +66,19 @@ def attitude_errors(
     return psi, e_R, e_omega
 
 
+def _per_axis(k) -> tuple[float, float, float]:
+    """A gain given as a float, a 0-d array or three values, as three floats."""
+    if isinstance(k, np.ndarray):
+        if k.ndim == 0:
+            v = float(k)
+            return v, v, v
+        return tuple(k.tolist())
+    if isinstance(k, (int, float)):
+        v = float(k)
+        return v, v, v
+    return tuple(k)
+
+
 def attitude_moments(
     R: np.ndarray,
     omega_flu_rad_s,
@@ -103,14 +116,8 @@ def attitude_moments(
         omega_d_dot_flu_rad_s2.tolist() if isinstance(omega_d_dot_flu_rad_s2, np.ndarray) else omega_d_dot_flu_rad_s2
     )
     (j00, j01, j02), (j10, j11, j12), (j20, j21, j22) = inertia_kg_m2.tolist()
-    if isinstance(k_R, (int, float)):
-        kr1 = kr2 = kr3 = float(k_R)
-    else:
-        kr1, kr2, kr3 = k_R.tolist() if isinstance(k_R, np.ndarray) else k_R
-    if isinstance(k_Omega, (int, float)):
-        kw1 = kw2 = kw3 = float(k_Omega)
-    else:
-        kw1, kw2, kw3 = k_Omega.tolist() if isinstance(k_Omega, np.ndarray) else k_Omega
+    kr1, kr2, kr3 = _per_axis(k_R)
+    kw1, kw2, kw3 = _per_axis(k_Omega)
 
     # E = R_d^T R.
     e00 = d00 * a00 + d10 * a10 + d20 * a20

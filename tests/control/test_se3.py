@@ -90,6 +90,18 @@ def test_fast_moments_match_the_matrix_form_of_eq59():
         )
 
 
+def test_gains_may_be_floats_0d_arrays_or_per_axis():
+    """GIVEN the same gain as a float, a 0-d array and a 3-vector WHEN moments are computed THEN they agree."""
+    R, R_d = rotation_about((1, 0, 0), 0.3), np.eye(3)
+    w = np.array([0.1, 0.2, 0.3])
+    J = np.diag([2e-3, 2e-3, 4e-3])
+    a = attitude_moments(R, w, R_d, w, w, J, 0.9, 0.08)
+    b = attitude_moments(R, w, R_d, w, w, J, np.array(0.9), np.array(0.08))
+    c = attitude_moments(R, list(w), R_d, list(w), list(w), J, np.full(3, 0.9), [0.08, 0.08, 0.08])
+    np.testing.assert_allclose(a, b, atol=0)
+    np.testing.assert_allclose(a, c, atol=1e-15)
+
+
 def test_moments_at_zero_error_are_the_feedforward_of_eq24():
     """GIVEN R = R_d and Omega = ^D Omega^D WHEN moments are computed THEN they are J Omega' + Omega x J Omega (no feedback)."""
     v, _ = vehicle_and_gains("hummingbird")
