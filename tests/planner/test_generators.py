@@ -675,3 +675,121 @@ def test_unknown_method_is_refused_before_planning():
     """
     with pytest.raises(PlanError, match=r"method.*'lqr'.*euler-lagrange"):
         plan(grasp_spec(), "lqr")
+
+
+# --- OSQP with an active bound against independent solvers ---------------------------------
+
+
+def _cvxopt_velocity_bounded_axis(spec: dict, axis: int, degree: int, bound: float, samples: int = 12):
+    """The inequality QP of §III-B-2 for one axis, written here in monomials of tau per segment
+    and solved by cvxopt: min snap integral, pins, continuity up to jerk, |r'_axis| <= bound at
+    `samples` points of each segment. Returns (status, cost, coeffs (n, degree + 1) in tau)."""
+    from cvxopt import matrix, solvers
+
+    wps = spec["waypoints"]
+    T = np.diff([w["t"] for w in wps])
+    n, nv = T.size, degree + 1
+    N = n * nv
+    fact = lambda j, k: math.factorial(j) / math.factorial(j - k)
+
+    def row(seg, k, tau):
+        r = np.zeros(N)
+        for j in range(k, nv):
+            r[seg * nv + j] = fact(j, k) * tau ** (j - k) / T[seg] ** k
+        return r
+
+    P = np.zeros((N, N))
+    for i in range(n):
+        for a in range(4, nv):
+            for b in range(4, nv):
+                P[i * nv + a, i * nv + b] = fact(a, 4) * fact(b, 4) / (a + b - 7) / T[i] ** 7
+    pins = {(i, k): float(v[axis]) for i, k, v in pinned(spec)}
+    A, b = [], []
+    for (i, k), v in pins.items():
+        for seg, tau in ((i - 1, 1.0), (i, 0.0)):
+            if 0 <= seg < n:
+                A.append(row(seg, k, tau))
+                b.append(v)
+    for i in range(1, n):
+        for k in range(4):
+            if (i, k) not in pins:
+                A.append(row(i - 1, k, 1.0) - row(i, k, 0.0))
+                b.append(0.0)
+    G, h = [], []
+    for i in range(n):
+        for tau in np.linspace(0.0, 1.0, samples):
+            r = row(i, 1, tau)
+            G += [r, -r]
+            h += [bound, bound]
+    solvers.options["show_progress"] = False
+    sol = solvers.qp(matrix(2 * P), matrix(np.zeros(N)), matrix(np.array(G)), matrix(np.array(h)), matrix(np.array(A)), matrix(np.array(b)))
+    x = np.array(sol["x"]).ravel()
+    return sol["status"], float(x @ P @ x), x.reshape(n, nv)
+
+
+def _axis_cost(traj, axis: int) -> float:
+    total = 0.0
+    for seg in range(traj.n_segments):
+        s = real_time_poly(traj, seg, axis).deriv(4)
+        total += float((s * s).integ()(traj.durations_s[seg]))
+    return total
+
+
+@pytest.mark.parametrize("order", [9, 11])
+def test_osqp_with_an_active_bound_is_the_optimum_cvxopt_finds(order):
+    """GIVEN the grasp with |v_x| <= 1.2 m/s at 12 samples per segment (active)
+    WHEN it is planned by OSQP, and the same inequality QP for x is written here in another
+    basis and solved by cvxopt's interior-point method
+    THEN cvxopt reports an optimum, the x-axis snap cost of the OSQP trajectory equals it to
+    1e-6 relative, and the x trajectories agree to 1e-5 m.
+    """
+    spec = dict(grasp_spec(), order=order, limits={"velocity_m_s": [1.2, 5.0, 5.0]})
+    traj = plan(spec, "osqp")
+    status, cost, coeffs = _cvxopt_velocity_bounded_axis(grasp_spec(), 0, order, 1.2)
+    assert status == "optimal"
+    assert _axis_cost(traj, 0) == pytest.approx(cost, rel=1e-6)
+    tau = np.linspace(0.0, 1.0, 401)
+    for seg in range(traj.n_segments):
+        ours = Polynomial(traj.position_coeffs[seg, :, 0])(tau)
+        theirs = Polynomial(coeffs[seg])(tau)
+        assert np.max(np.abs(ours - theirs)) <= 1e-5
+
+
+def _grasp_with_pickup_jerk(jx: float) -> dict:
+    spec = grasp_spec()
+    spec["waypoints"][1]["jerk"] = [jx, 0.0, 0.0]
+    return spec
+
+
+def _sampled_vx_max(traj) -> float:
+    return float(np.max(np.abs(traj.position_derivative(_sample_times(traj), 1)[:, 0])))
+
+
+def test_osqp_at_order_7_matches_a_scalar_search_over_the_one_free_derivative():
+    """GIVEN the grasp at order 7, where the only free x unknown is the jerk at the pickup
+    (every other derivative is pinned), so the x problem is one-dimensional
+    WHEN a bound |v_x| <= 1.33 m/s is imposed at the samples and planned by OSQP
+    THEN the result is the closed-form trajectory with that jerk pinned to the feasible value
+    nearest the unconstrained optimum, found here by bisection on the sampled |v_x| (1e-6 m);
+    and a bound below the least sampled |v_x| any jerk can give is reported infeasible.
+    """
+    from scipy.optimize import brentq, minimize_scalar
+
+    free = plan(grasp_spec(), "euler-lagrange")
+    j_free = float(side_derivative(free, 1, 3, "left")[0])
+    vmax = lambda jx: _sampled_vx_max(plan(_grasp_with_pickup_jerk(jx), "euler-lagrange"))
+    assert vmax(j_free) > 1.33  # the bound is active
+    best = minimize_scalar(vmax, bounds=(j_free - 50.0, j_free + 50.0), method="bounded", options={"xatol": 1e-9})
+    assert best.fun < 1.33
+    # vmax is convex in the jerk (a max of affine functions): the feasible jerks form one
+    # interval, and the cost (convex, least at j_free) is least at its end nearest j_free.
+    lo, hi = sorted((j_free, best.x))
+    j_star = brentq(lambda j: vmax(j) - 1.33, lo, hi, xtol=1e-12)
+    truth = plan(_grasp_with_pickup_jerk(j_star), "euler-lagrange")
+    traj = plan(dict(grasp_spec(), order=7, limits={"velocity_m_s": [1.33, 5.0, 5.0]}), "osqp")
+    t = dense_times(traj)
+    assert np.max(np.abs(traj.position_derivative(t, 0) - truth.position_derivative(t, 0))) <= 1e-6
+    assert traj.cost == pytest.approx(truth.cost, rel=1e-7)
+    too_low = best.fun - 0.01
+    with pytest.raises(PlanError, match=r"^limits: infeasible"):
+        plan(dict(grasp_spec(), order=7, limits={"velocity_m_s": [too_low, 5.0, 5.0]}), "osqp")
