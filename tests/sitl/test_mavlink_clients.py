@@ -633,7 +633,9 @@ def test_mavsdk_takeoff_land_and_telemetry(stub_inprocess, mav):
             assert await _first(telemetry.subscribe_armed(), lambda a: not a, 30) is False
 
     asyncio.run(asyncio.wait_for(go(), 90))
-    assert vehicle.autopilot.landed and vehicle.quad.state.position_enu_m[2] < 0.05
+    # Landed on its gear: the body origin rests contact_offset_m above the floor.
+    assert vehicle.autopilot.landed
+    assert abs(vehicle.quad.state.position_enu_m[2] - vehicle.quad.options.contact_offset_m) < 0.02
 
 
 def test_odometry_frames_are_converted_like_px4():
