@@ -165,18 +165,29 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+BENCHMARKS = {"planner": "offboard.bench.planner", "control": "offboard.bench.control", "sim": "sitl_stub.bench_sim"}
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     import importlib
 
-    modules = {"planner": "offboard.bench.planner", "control": "offboard.bench.control", "sim": "sitl_stub.bench_sim"}
-    mod = importlib.import_module(modules[args.what])
-    return int(mod.main(args.rest) or 0)
+    return int(importlib.import_module(BENCHMARKS[args.what]).main(args.rest) or 0)
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
     from sitl_stub.__main__ import main as sim_main
 
     return int(sim_main(args.rest) or 0)
+
+
+def _passthrough(argv: list[str]) -> argparse.Namespace | None:
+    """`offboard sim ARGS` and `offboard bench NAME ARGS` hand ARGS on untouched
+    (argparse would take their leading options, --help included, for its own)."""
+    if argv and argv[0] == "sim":
+        return argparse.Namespace(command="sim", rest=argv[1:], func=cmd_sim)
+    if len(argv) >= 2 and argv[0] == "bench" and argv[1] in BENCHMARKS:
+        return argparse.Namespace(command="bench", what=argv[1], rest=argv[2:], func=cmd_bench)
+    return None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -220,7 +231,8 @@ def main(argv: list[str] | None = None) -> int:
     from offboard.config import ConfigError
     from offboard.planner import PlanError
 
-    args = build_parser().parse_args(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    args = _passthrough(argv) or build_parser().parse_args(argv)
     try:
         return args.func(args)
     except (PlanError, ConfigError) as e:
