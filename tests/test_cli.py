@@ -134,3 +134,13 @@ def test_measure_reports_order_statistics():
 
     t = measure(lambda: np.linalg.inv(np.eye(8)), repeats=30, warmup=2)
     assert 0 < t.min_us <= t.median_us <= t.max_us
+
+
+@pytest.mark.parametrize("argv, expect", [(["sim", "--help"], "--lockstep"), (["bench", "planner", "--help"], "--repeats")])
+def test_sim_and_bench_pass_their_options_through(capsys, argv, expect):
+    """GIVEN `offboard sim --help` or `offboard bench planner --help` THEN the simulator's or
+    the benchmark's own help is printed (argparse must not swallow their options)."""
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 0
+    assert expect in capsys.readouterr().out
