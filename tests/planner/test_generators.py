@@ -728,10 +728,15 @@ def _cvxopt_velocity_bounded_axis(spec: dict, axis: int, degree: int, bound: flo
 
 
 def _axis_cost(traj, axis: int) -> float:
+    """Snap integral of one axis: d^4/dtau^4 of each segment's tau polynomial, squared, by
+    40-point Gauss-Legendre (exact up to degree 79), times T^-7. Evaluating at nodes rather
+    than multiplying out the polynomials keeps it accurate at order 21."""
+    x, w = np.polynomial.legendre.leggauss(40)
+    tau = 0.5 * (x + 1.0)
     total = 0.0
     for seg in range(traj.n_segments):
-        s = real_time_poly(traj, seg, axis).deriv(4)
-        total += float((s * s).integ()(traj.durations_s[seg]))
+        snap_tau = Polynomial(traj.position_coeffs[seg, :, axis]).deriv(4)(tau)
+        total += 0.5 * float(np.sum(w * snap_tau**2)) / traj.durations_s[seg] ** 7
     return total
 
 
@@ -793,3 +798,39 @@ def test_osqp_at_order_7_matches_a_scalar_search_over_the_one_free_derivative():
     too_low = best.fun - 0.01
     with pytest.raises(PlanError, match=r"^limits: infeasible"):
         plan(dict(grasp_spec(), order=7, limits={"velocity_m_s": [too_low, 5.0, 5.0]}), "osqp")
+
+
+@pytest.mark.parametrize(
+    "order,method", [(o, m) for o in (15, 17, 19, 21) for m in ("qp", "osqp") if (o, m) != (21, "osqp")]
+)
+def test_reported_cost_is_the_snap_integral_up_to_the_highest_order(method, order):
+    """GIVEN the grasp at the high orders the spec accepts (up to 21)
+    WHEN planned by the QP or OSQP (inactive bound)
+    THEN the trajectory still equals the Euler-Lagrange one (1e-6 m), and its reported cost
+    equals the snap integral of its own polynomials (Gauss-Legendre on the tau polynomials
+    here, and the planner's quadrature) to 1e-6 relative.
+    """
+    ref = plan(grasp_spec(), "euler-lagrange")
+    traj = plan(with_method(grasp_spec(), method, order), method)
+    t = dense_times(ref)
+    assert np.max(np.abs(traj.position_derivative(t, 0) - ref.position_derivative(t, 0))) <= 1e-6
+    exact = sum(_axis_cost(traj, a) for a in range(3))
+    assert exact == pytest.approx(ref.cost, rel=1e-7)
+    assert traj.snap_cost_by_quadrature() == pytest.approx(exact, rel=1e-7)
+    assert traj.cost == pytest.approx(exact, rel=1e-6)
+
+
+@pytest.mark.parametrize("method,order", METHOD_ORDERS)
+def test_reported_yaw_cost_is_the_yaw_acceleration_integral(method, order):
+    """GIVEN the five-waypoint problem (yaw turning at several waypoints)
+    WHEN planned
+    THEN yaw_cost equals the integral of yaw''^2 (eq. 30) computed here exactly from the
+    yaw polynomials, to 1e-9 relative.
+    """
+    traj = plan(with_method(slalom_spec(), method, order), method)
+    exact = 0.0
+    for seg in range(traj.n_segments):
+        a = real_time_yaw_poly(traj, seg).deriv(2)
+        exact += float((a * a).integ()(traj.durations_s[seg]))
+    assert exact > 0
+    assert traj.yaw_cost == pytest.approx(exact, rel=1e-9)
