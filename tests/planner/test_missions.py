@@ -163,6 +163,74 @@ def test_osqp_perch_imposes_eps_at_its_samples():
         assert value < limit == VEHICLE.thrust_min_n
 
 
+def _cvxopt_z_with_thrust_floor(spec: dict, degree: int, samples: int = 12):
+    """The z problem of a vertical perch with u1 >= eps, written here: min snap integral in
+    monomials of tau per segment, pins, continuity up to jerk, and m (r''_z + g) >= eps at
+    `samples` points per segment (on a vertical line u1 = m (r''_z + g)); solved by cvxopt.
+    Returns (status, cost, coeffs (n, degree + 1))."""
+    from cvxopt import matrix, solvers
+
+    wps = spec["waypoints"]
+    T = np.diff([w["t"] for w in wps])
+    n, nv = T.size, degree + 1
+    N = n * nv
+    fact = lambda j, k: math.factorial(j) / math.factorial(j - k)
+
+    def row(seg, k, tau):
+        r = np.zeros(N)
+        for j in range(k, nv):
+            r[seg * nv + j] = fact(j, k) * tau ** (j - k) / T[seg] ** k
+        return r
+
+    P = np.zeros((N, N))
+    for i in range(n):
+        for a in range(4, nv):
+            for b in range(4, nv):
+                P[i * nv + a, i * nv + b] = fact(a, 4) * fact(b, 4) / (a + b - 7) / T[i] ** 7
+    keys = ("position", "velocity", "acceleration", "jerk")
+    A, b = [], []
+    for i, w in enumerate(wps):
+        for k, key in enumerate(keys):
+            for seg, tau in ((i - 1, 1.0), (i, 0.0)):
+                if key in w and 0 <= seg < n:
+                    A.append(row(seg, k, tau))
+                    b.append(float(w[key][2]))
+    G, h = [], []
+    floor = VEHICLE.thrust_min_n / VEHICLE.mass_kg - VEHICLE.gravity_m_s2
+    for i in range(n):
+        for tau in np.linspace(0.0, 1.0, samples):
+            G.append(-row(i, 2, tau))
+            h.append(-floor)
+    solvers.options["show_progress"] = False
+    scale = 1.0 / np.max(np.abs(P))  # same minimizer; keeps cvxopt's stopping tests meaningful
+    sol = solvers.qp(matrix(2 * scale * P), matrix(np.zeros(N)), matrix(np.array(G)), matrix(np.array(h)), matrix(np.array(A)), matrix(np.array(b)))
+    x = np.array(sol["x"]).ravel()
+    return sol["status"], float(x @ P @ x), x.reshape(n, nv)
+
+
+@pytest.mark.parametrize("order", [9, 11])
+def test_osqp_thrust_floor_is_the_optimum_cvxopt_finds(order):
+    """GIVEN the 2 m vertical perch in 1.2 s (x = y = 0 throughout) with limits.thrust
+    WHEN planned by OSQP (thrust couples the axes: its stacked problem), and the z problem
+    with the floor m (r''_z + g) >= eps at the samples is solved here by cvxopt
+    THEN the upper thrust bound is inactive (u1 < thrust_max cos 30 deg; the 26 cube
+    face/edge/corner normals of its inner polytope are within 28 deg of every direction),
+    cvxopt reports an optimum, and the OSQP cost and z trajectory equal cvxopt's (1e-6
+    relative, 1e-5 m); x and y stay zero.
+    """
+    spec = perch(HOVER_HIGH, np.array([0.0, 0.0, 1.0]), duration_s=1.2, order=order)
+    traj = plan(spec, "osqp")
+    assert np.max(thrust_n(traj, dense(traj))) < math.cos(math.radians(30.0)) * VEHICLE.thrust_max_n
+    status, cost, coeffs = _cvxopt_z_with_thrust_floor(spec, order)
+    assert status == "optimal"
+    assert traj.cost == pytest.approx(cost, rel=1e-6)
+    tau = np.linspace(0.0, 1.0, 401)
+    for seg in range(traj.n_segments):
+        ours = np.polynomial.Polynomial(traj.position_coeffs[seg, :, 2])(tau)
+        assert np.max(np.abs(ours - np.polynomial.Polynomial(coeffs[seg])(tau))) <= 1e-5
+        assert np.max(np.abs(traj.position_coeffs[seg, :, :2])) <= 1e-12
+
+
 @pytest.mark.parametrize(
     "kwargs,field",
     [({"duration_s": 0.0}, "duration_s"), ({"duration_s": -1.0}, "duration_s"),
