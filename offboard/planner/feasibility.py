@@ -334,8 +334,12 @@ def _kernel(flat: FlatOutput, consts: _VehicleConstants) -> np.ndarray:
     c = az + consts.gravity_m_s2
 
     # eq. (9-11): thrust per unit mass n = u1/m, and rho = |c2 x (r'' + g a3)| <= n.
-    rho_sq = a * a + c * c
-    n = np.sqrt(rho_sq + b * b)
+    # (In-place updates below save an allocation per operation; this runs in planning loops.)
+    rho_sq = a * a
+    rho_sq += c * c
+    n = b * b
+    n += rho_sq
+    np.sqrt(n, out=n)
     rho = np.sqrt(rho_sq)
     if np.minimum.reduce(rho) < _SINGULAR_M_S2:
         # b3 parallel to c2, or free fall (then also n = 0): floor the divisors.
@@ -354,10 +358,17 @@ def _kernel(flat: FlatOutput, consts: _VehicleConstants) -> np.ndarray:
     cos_tilt = c_div * inv_n  # b3 . a3
 
     # eq. (16, 18, 19): T'/n and the first two body rates.
-    p = a * jx + c * jz
-    thrust_rate_n = (p + b * jy) * (inv_n * inv_n)
-    w1 = (b * p - rho_sq * jy) * inv_n2_rho
-    w2 = (c * jx - a * jz) * inv_n_rho
+    p = a * jx
+    p += c * jz  # a jx + c jz
+    thrust_rate_n = b * jy
+    thrust_rate_n += p
+    thrust_rate_n *= inv_n * inv_n  # (a jx + b jy + c jz) / n^2
+    w1 = b * p
+    w1 -= rho_sq * jy
+    w1 *= inv_n2_rho  # (b (a jx + c jz) - rho^2 jy) / (n^2 rho)
+    w2 = c * jx
+    w2 -= a * jz
+    w2 *= inv_n_rho  # (c jx - a jz) / (n rho)
     beta = b * inv_rho
     # eq. (21), vector form.
     if dpsi is None:
@@ -368,8 +379,15 @@ def _kernel(flat: FlatOutput, consts: _VehicleConstants) -> np.ndarray:
     w3w1 = w3 * w1
 
     # eq. (22-23): snap along b1 and b2, divided by n.
-    snap_b1_n = (c * sx - a * sz) * inv_n_rho
-    snap_b2_n = (rho_sq * sy - b * (a * sx + c * sz)) * inv_n2_rho
+    snap_b1_n = c * sx
+    snap_b1_n -= a * sz
+    snap_b1_n *= inv_n_rho  # (c sx - a sz) / (n rho)
+    q = a * sx
+    q += c * sz
+    q *= b
+    snap_b2_n = rho_sq * sy
+    snap_b2_n -= q
+    snap_b2_n *= inv_n2_rho  # (rho^2 sy - b (a sx + c sz)) / (n^2 rho)
     # The feature rows, written in place (cheaper than stacking temporaries).
     features = np.empty((_N_FEATURES if dpsi is not None else _N_HELD, n.shape[0]))
     mul = np.multiply

@@ -424,3 +424,13 @@ def test_no_samples_is_an_error():
     z = np.zeros((0, 3))
     with pytest.raises(ValueError, match="no samples"):
         check_feasibility(FlatOutput(np.zeros(0), z, z, z, z, z, np.zeros(0)), HB)
+
+
+@pytest.mark.parametrize("heading", ["varying", "zero", "constant"])
+def test_inputs_are_not_modified(heading):
+    """GIVEN a trajectory WHEN checked THEN its arrays are unchanged (the kernel works in place on its own temporaries only)."""
+    flat = with_heading(random_trajectory(5), heading)
+    before = {f.name: np.array(getattr(flat, f.name), copy=True) for f in dataclasses.fields(flat)}
+    check_feasibility(flat, HB)
+    for name, value in before.items():
+        np.testing.assert_array_equal(getattr(flat, name), value, err_msg=name)
