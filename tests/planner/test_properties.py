@@ -21,12 +21,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from numpy.polynomial import Polynomial
 from scipy.interpolate import CubicSpline, make_interp_spline
 
-from offboard.planner import plan
+from offboard.planner import PlanError, plan
 
 ZERO = (0.0, 0.0, 0.0)
 KEYS = ("position", "velocity", "acceleration", "jerk")
@@ -333,3 +333,31 @@ def test_yaw_turns_the_short_way_between_consecutive_waypoints(spec):
     truth = CubicSpline(times, planned, bc_type="clamped")
     t = dense(traj)
     assert np.max(np.abs(traj.yaw_derivative(t, 0) - truth(t))) <= 1e-9
+
+
+@PROPERTY
+@given(spec=rest_to_rest_specs(min_waypoints=3), order=st.sampled_from([7, 9, 11]), fraction=st.floats(0.75, 0.97))
+def test_osqp_with_an_active_velocity_bound_meets_it_or_says_infeasible(spec, order, fraction):
+    """GIVEN a random spec and a per-axis velocity bound at `fraction` of the largest |v| the
+    unconstrained optimum reaches at OSQP's sample points (so the bound is active)
+    WHEN planned by OSQP
+    THEN either PlanError says the limits are infeasible, or the bound holds at every sample
+    point (1e-6), pins and continuity hold, and the cost is at least the unconstrained one.
+    """
+    free = plan(dict(spec, order=order), "qp")
+    taus = np.linspace(0.0, 1.0, 12)
+    samples = np.concatenate([free.times_s[i] + taus * free.durations_s[i] for i in range(free.n_segments)])
+    vmax = np.max(np.abs(free.position_derivative(samples, 1)), axis=0)
+    bound = np.maximum(fraction * vmax, 1e-3)
+    limited = dict(spec, order=order, limits={"velocity_m_s": bound.tolist()})
+    try:
+        traj = plan(limited, "osqp")
+    except PlanError as e:
+        assert str(e).startswith("limits") and "infeasible" in str(e), str(e)
+        event("infeasible")
+        return
+    event("feasible")
+    v = np.abs(traj.position_derivative(samples, 1))
+    assert np.all(v <= bound + 1e-6)
+    check_pins_continuity_finite(traj, spec)
+    assert traj.cost >= free.cost * (1 - 1e-9)

@@ -229,6 +229,15 @@ def test_time_allocation_of_an_ill_posed_problem_is_refused():
         plan(spec)
 
 
+def _hover_tour(offset) -> dict:
+    """A -> B, wait at B (a segment from B at rest to B at rest), -> C; all shifted by offset."""
+    o = np.asarray(offset, float)
+    points = ([0, 0, 1], [2, 0, 1], [2, 0, 1], [4, 1, 1])
+    wps = [{"position": (o + p).tolist(), **REST} for p in points]
+    wps[0]["t"] = 0.0
+    return {"waypoints": wps, "time_allocation": {"weight": 10.0}}
+
+
 # --- shortest feasible duration -------------------------------------------------------
 
 
@@ -282,3 +291,49 @@ def test_no_feasible_duration_is_a_plan_error():
     spec["waypoints"][0]["acceleration"] = [0.0, 0.0, -vehicle.gravity_m_s2]
     with pytest.raises(PlanError, match=r"^waypoints: no feasible trajectory"):
         shortest_feasible_duration(parse_spec(spec), vehicle, max_scale=8.0)
+
+
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+_coordinate = st.floats(-4.0, 4.0, allow_nan=False, allow_infinity=False)
+
+
+@st.composite
+def allocation_specs(draw) -> tuple[dict, float]:
+    n = draw(st.integers(2, 5))
+    points = draw(st.lists(st.tuples(_coordinate, _coordinate, _coordinate), min_size=n, max_size=n))
+    weight = draw(st.floats(1.0, 100.0))
+    # Hover segments (no displacement) are left to a dedicated test.
+    assume(all(math.dist(a, b) >= 0.5 for a, b in zip(points, points[1:])))
+    wps = [{"position": list(p)} for p in points]
+    wps[0]["t"] = draw(st.floats(-5.0, 5.0))
+    wps[0].update(REST)
+    wps[-1].update(REST)
+    return {"waypoints": wps, "time_allocation": {"weight": weight}}, weight
+
+
+@settings(derandomize=True, deadline=None, max_examples=25)
+@given(case=allocation_specs())
+def test_allocated_times_are_a_stationary_minimum_on_random_tours(case):
+    """GIVEN a random tour of 2-5 waypoints with rest at both ends and a random weight
+    WHEN its times are allocated
+    THEN every segment (consecutive waypoints >= 0.5 m apart) off its lower bound has zero gradient of J + rho sum(T) (analytic,
+    below 1e-4 rho), and the objective recomputed by the QP is no higher than for uniform
+    segments of the same total duration or for every segment 5 % longer or shorter (never
+    below min_segment_s: the optimum is over times at or above it).
+    """
+    spec, weight = case
+    problem = parse_spec(spec)
+    allocated = allocate_times(problem).times_s
+    T = np.diff(allocated)
+    _, dJ = cost_and_gradient(problem, T)
+    free = T > problem.time_allocation.min_segment_s * (1 + 1e-6)
+    assert np.all(np.abs(dJ + weight)[free] <= 1e-4 * weight), (dJ + weight, T)
+    best = objective(spec, allocated, weight)
+    t0, n = allocated[0], T.size
+    assert best <= objective(spec, times_from(t0, [T.sum() / n] * n), weight) * (1 + 1e-9)
+    t_min = problem.time_allocation.min_segment_s
+    for factor in (0.95, 1.05):
+        other = np.maximum(T * factor, t_min)
+        assert best <= objective(spec, times_from(t0, other), weight) * (1 + 1e-9)
