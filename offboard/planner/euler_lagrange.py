@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg.lapack import dposv as _dposv
 
-from offboard.planner.polynomial import hermite_cost_matrix, hermite_matrix_inverse
+from offboard.planner.polynomial import cost_matrix, hermite_cost_matrix, hermite_matrix_inverse
 
 __all__ = ["solve_segment", "solve_segments_batch", "solve_hermite", "HermiteStructure", "segment_costs", "solve_hermite_coefficients", "hermite_coefficients", "hermite_cost_gradient"]
 
@@ -138,10 +138,16 @@ def _solve(durations_s: np.ndarray, values: np.ndarray, st: HermiteStructure) ->
         K_ff = np.bincount(st.idx_ff, M[st.sel_ff], st.size_ff).reshape(st.n_free, st.n_free)
         K_fp = np.bincount(st.idx_fp, M[st.sel_fp], st.size_fp).reshape(st.n_free, st.n_fixed)
         x_fixed = x[st.fixed]
-        # K_ff is symmetric positive definite (well-posed problem): Cholesky, LAPACK dposv.
-        _, x_free, info = _dposv(K_ff, K_fp @ -x_fixed, overwrite_a=True, overwrite_b=True)
+        # K_ff is symmetric positive definite (well-posed problem): Cholesky, LAPACK dposv,
+        # after a symmetric diagonal scaling to unit diagonal: with short and long segments
+        # mixed, entries span T^-7 (and derivative orders T^k), and unscaled the solve
+        # would lose digits the time-allocation gradient needs (envelope theorem).
+        d = 1.0 / np.sqrt(K_ff.diagonal())
+        rhs = (K_fp @ -x_fixed) * d[:, None]
+        _, y, info = _dposv(K_ff * d[:, None] * d[None, :], rhs, overwrite_a=True, overwrite_b=True)
         if info != 0:
             raise np.linalg.LinAlgError("K_ff is not positive definite: the pins leave the optimum undetermined")
+        x_free = y * d[:, None]
         full = np.empty_like(x)
         full[st.fixed] = x_fixed
         full[st.free] = x_free
@@ -157,11 +163,19 @@ def solve_hermite_coefficients(
 
 
 def segment_costs(durations_s: np.ndarray, nodes: np.ndarray) -> np.ndarray:
-    """(n, m) cost of every segment per axis, from its node derivatives."""
+    """(n, m) cost of every segment per axis, from its node derivatives.
+
+    Computed as ``T^(1-2r) c_hi^T Q0_hi c_hi`` on the coefficients of tau^r and up,
+    which depend only on differences of the endpoint values. (The equivalent
+    ``e^T H0 e`` in the endpoint derivatives sums terms in the absolute positions
+    that cancel: on a short segment far from the origin, times T^(1-2r), that
+    cancellation costs every digit.)
+    """
     r = nodes.shape[1]
-    e = np.concatenate([nodes[:-1], nodes[1:]], axis=1) * _scales(durations_s, r)[:, :, None]
+    c_hi = hermite_coefficients(durations_s, nodes)[:, r:, :]
+    Q_hi = cost_matrix(2 * r - 1, r)[r:, r:]
     w = durations_s ** (1.0 - 2.0 * r)
-    return np.einsum("nim,ij,njm->nm", e, hermite_cost_matrix(r), e) * w[:, None]
+    return np.einsum("nim,ij,njm->nm", c_hi, Q_hi, c_hi) * w[:, None]
 
 
 def hermite_coefficients(durations_s: np.ndarray, nodes: np.ndarray) -> np.ndarray:
@@ -175,19 +189,21 @@ def hermite_cost_gradient(durations_s: np.ndarray, nodes: np.ndarray) -> np.ndar
     """d(cost)/dT_i summed over axes, at the optimal nodes, (n,), (cost units)/s.
 
     By the envelope theorem the free node derivatives, being optimal, contribute
-    nothing; only the explicit dependence of ``T^(1-2r) (s d)^T H0 (s d)`` on T
-    remains: ``(1 - 2r) T^-2r q + 2 T^(1-2r) (s d)^T H0 (s' d)``, s' = ds/dT.
+    nothing; only the explicit dependence of segment i's cost
+    ``T^(1-2r) c^T Q0 c``, ``c = A^-1 (s e)``, on T remains:
+    ``(1 - 2r)/T cost_i + 2 T^(1-2r) c^T Q0 dc/dT`` with ``dc/dT = A^-1 (s' e)``,
+    ``s'_k = k T^(k-1)``. Only the coefficients of tau^r and up enter (see
+    :func:`segment_costs`), so no absolute position is involved.
     """
     r = nodes.shape[1]
     T = durations_s
     e = np.concatenate([nodes[:-1], nodes[1:]], axis=1)  # real units
-    s = _scales(T, r)
-    p = _POW[r]
-    ds1 = p * T[:, None] ** np.maximum(p - 1.0, 0.0)
-    ds = np.concatenate([ds1, ds1], axis=1)
-    se = e * s[:, :, None]
-    dse = e * ds[:, :, None]
-    H0 = hermite_cost_matrix(r)
-    q = np.einsum("nim,ij,njm->n", se, H0, se)
-    dq = 2.0 * np.einsum("nim,ij,njm->n", se, H0, dse)
-    return (1.0 - 2.0 * r) * T ** (-2.0 * r) * q + T ** (1.0 - 2.0 * r) * dq
+    p = _POW2[r]
+    Ainv = hermite_matrix_inverse(r)
+    c_hi = (Ainv @ (e * (T[:, None] ** p)[:, :, None]))[:, r:, :]
+    dc_hi = (Ainv @ (e * (p * T[:, None] ** np.maximum(p - 1.0, 0.0))[:, :, None]))[:, r:, :]
+    Q_hi = cost_matrix(2 * r - 1, r)[r:, r:]
+    w = T ** (1.0 - 2.0 * r)
+    q = np.einsum("nim,ij,njm->n", c_hi, Q_hi, c_hi) * w
+    dq = 2.0 * np.einsum("nim,ij,njm->n", c_hi, Q_hi, dc_hi) * w
+    return (1.0 - 2.0 * r) / T * q + dq

@@ -161,20 +161,17 @@ def grasp(
 def plan_mission(spec: dict[str, Any], method: str = "euler-lagrange", vehicle: VehicleParams | None = None) -> Trajectory:
     """Plan a mission spec and make sure the vehicle can fly it.
 
-    The trajectory is planned at the spec's times; if it breaks a vehicle limit
-    (thrust below eps, above max, tilt, body rate, rotor speed) the times are
-    stretched to the shortest feasible duration (:func:`.timing.shortest_feasible_duration`).
+    The trajectory is planned at the spec's times with ``method``; if it breaks a
+    vehicle limit (thrust below eps or above max, tilt, body rate, rotor speed) all
+    segment times are stretched by one factor to the shortest duration that the
+    vehicle can fly (:func:`.timing.shortest_feasible_duration`).
     """
-    from offboard.planner import solve
     from offboard.planner.osqp_qp import vehicle_of
     from offboard.planner.timing import shortest_feasible_duration
 
     problem = parse_spec(spec)
     vehicle = vehicle or vehicle_of(problem)
-    if method == "osqp":
-        traj = solve(problem, method)
-        if not traj.limit_violations:
-            return traj
     # Never faster than the spec asks (min_scale 1): only slow down to make it flyable.
-    base = "euler-lagrange" if method == "osqp" else method
-    return shortest_feasible_duration(problem, vehicle, base, min_scale=1.0).trajectory
+    # The OSQP method imposes the thrust bounds itself; the search also checks tilt,
+    # body rates and rotor speeds, which are not linear in the flat outputs.
+    return shortest_feasible_duration(problem, vehicle, method, min_scale=1.0).trajectory

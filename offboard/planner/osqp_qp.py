@@ -53,7 +53,7 @@ import scipy.sparse as sp
 from scipy.linalg.lapack import dposv
 
 from offboard.config import ConfigError, VehicleParams, load_vehicle
-from offboard.planner.euler_lagrange import _POW2, hermite_cost_matrix, hermite_matrix_inverse
+from offboard.planner.euler_lagrange import _POW2, hermite_cost_matrix, hermite_matrix_inverse, segment_costs
 from offboard.planner.polynomial import basis_row
 from offboard.planner.qp import QPError, null_space_form, solve_equality_qp
 from offboard.planner.spec import PlanError, PlanningProblem
@@ -101,7 +101,9 @@ class _Reduced:
 
     Cost ``1/2 w^T P w + q_a^T w`` for axis a; the k-th derivative at the sample
     points is ``rows[k] @ w + offsets[k][:, a]``; ``coefficients(W)`` turns the
-    (nz, 3) unknowns into the trajectory's (n, degree + 1, 3) coefficients.
+    (nz, 3) unknowns into the trajectory's (n, degree + 1, 3) coefficients and
+    ``cost(W)`` gives eq. (29) summed over the axes, computed in the well-conditioned
+    unknowns (at high order the monomial form of the cost loses digits).
     """
 
     P: np.ndarray
@@ -109,6 +111,7 @@ class _Reduced:
     rows: dict[int, sp.csr_matrix]
     offsets: dict[int, np.ndarray]
     coefficients: Callable[[np.ndarray], np.ndarray]
+    cost: Callable[[np.ndarray], float]
 
     @property
     def n(self) -> int:
@@ -147,12 +150,18 @@ def _hermite_reduced(problem: PlanningProblem, n_samples: int, orders: set[int])
         rows[k] = sp.csr_matrix((R[is_free], (row_ids[is_free], free_cols[is_free])), shape=(n * n_samples, st.n_free))
         offsets[k] = np.einsum("nsa,nsad->nsd", R, pinned_only[cols]).reshape(n * n_samples, 3)
 
-    def coefficients(W: np.ndarray) -> np.ndarray:
+    def nodes(W: np.ndarray) -> np.ndarray:
         full = pinned_only.copy()
         full[st.free] = W
-        return hermite_matrix_inverse(4) @ (full[st.endpoints] * s[:, :, None])
+        return full
 
-    return _Reduced(2.0 * K_ff, 2.0 * (K_fp @ x[st.fixed]), rows, offsets, coefficients)
+    def coefficients(W: np.ndarray) -> np.ndarray:
+        return hermite_matrix_inverse(4) @ (nodes(W)[st.endpoints] * s[:, :, None])
+
+    def cost(W: np.ndarray) -> float:
+        return float(segment_costs(T, nodes(W).reshape(n + 1, 4, 3)).sum())
+
+    return _Reduced(2.0 * K_ff, 2.0 * (K_fp @ x[st.fixed]), rows, offsets, coefficients, cost)
 
 
 def _legendre_reduced(problem: PlanningProblem, n_samples: int, orders: set[int]) -> _Reduced:
@@ -176,7 +185,12 @@ def _legendre_reduced(problem: PlanningProblem, n_samples: int, orders: set[int]
         rows[k] = sp.csr_matrix(D @ Z)
         offsets[k] = D @ x_p
     q = 2.0 * (Z.T @ (pos_qp.weights[:, None] * x_p))
-    return _Reduced(2.0 * Hr, q, rows, offsets, lambda W: pos_qp.to_coefficients(x_p + Z @ W))
+
+    def cost(W: np.ndarray) -> float:
+        x = x_p + Z @ W
+        return float(np.einsum("im,i,im->", x, pos_qp.weights, x))
+
+    return _Reduced(2.0 * Hr, q, rows, offsets, lambda W: pos_qp.to_coefficients(x_p + Z @ W), cost)
 
 
 def solve_osqp(problem: PlanningProblem) -> Trajectory:
@@ -195,16 +209,18 @@ def solve_osqp(problem: PlanningProblem) -> Trajectory:
     red = (_hermite_reduced if problem.order == 7 else _legendre_reduced)(problem, ns, orders)
 
     if red.n == 0:
-        # The pins leave no freedom: the only candidate meets the limits or nothing does.
+        # The pins leave no freedom: the only candidate (w empty, so every constrained
+        # quantity is its offset) meets the limits or nothing does.
         W, iterations = np.zeros((0, 3)), 0
-        _, lower, upper, _ = _axis_constraints(red, lim, 0, None)
-        for a in range(3):
-            A, lower, upper, _ = _axis_constraints(red, lim, a, None)
-            if np.any(lower > 1e-9) or np.any(upper < -1e-9):
-                raise PlanError(
-                    "limits: infeasible: the waypoints fix the trajectory completely and it breaks the limits "
-                    f"({_describe_limits(problem)}); loosen them or lengthen the segment times"
-                )
+        if vehicle is None:
+            bounds = [_axis_constraints(red, lim, a, None)[1:3] for a in range(3)]
+        else:
+            bounds = [_coupled_constraints(red, lim, vehicle)[1:]]
+        if any(np.any(lower > 1e-9) or np.any(upper < -1e-9) for lower, upper in bounds):
+            raise PlanError(
+                "limits: infeasible: the waypoints fix the trajectory completely and it breaks the limits "
+                f"({_describe_limits(problem)}); loosen them or lengthen the segment times"
+            )
     elif vehicle is None:
         W, iterations = _solve_per_axis(red, lim, problem)
     else:
@@ -212,7 +228,7 @@ def solve_osqp(problem: PlanningProblem) -> Trajectory:
 
     coeffs = red.coefficients(W)
     yaw = _yaw(problem)
-    traj = Trajectory(problem.times_s, coeffs, yaw, method="osqp")
+    traj = Trajectory(problem.times_s, coeffs, yaw, cost=red.cost(W), method="osqp")
     traj.limit_violations = _dense_check(traj, problem, vehicle, problem.durations_s.shape[0] * ns)
     traj.osqp_iterations = iterations
     return traj
@@ -314,9 +330,8 @@ def _solve_per_axis(red: _Reduced, lim, problem: PlanningProblem) -> tuple[np.nd
     return W, iterations
 
 
-def _solve_coupled(red: _Reduced, lim, vehicle: VehicleParams, problem: PlanningProblem) -> tuple[np.ndarray, int]:
-    """Thrust couples the axes: one problem in the stacked unknowns [w_x, w_y, w_z]."""
-    nz = red.n
+def _coupled_constraints(red: _Reduced, lim, vehicle: VehicleParams) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray]:
+    """All limits over the stacked unknowns [w_x, w_y, w_z], thrust included (module docstring)."""
     blocks, lo, hi = [], [], []
     for a in range(3):
         A, lower, upper, _ = _axis_constraints(red, lim, a, None)
@@ -336,8 +351,13 @@ def _solve_coupled(red: _Reduced, lim, vehicle: VehicleParams, problem: Planning
         blocks.append(sp.hstack([D2 * nrm[0], D2 * nrm[1], D2 * nrm[2]], format="csr"))
         lo.append(np.full(D2.shape[0], -np.inf))
         hi.append(rho - g * nrm[2] - off2 @ nrm)
-    A = sp.vstack(blocks, format="csr")
-    lower, upper = np.concatenate(lo), np.concatenate(hi)
+    return sp.vstack(blocks, format="csr"), np.concatenate(lo), np.concatenate(hi)
+
+
+def _solve_coupled(red: _Reduced, lim, vehicle: VehicleParams, problem: PlanningProblem) -> tuple[np.ndarray, int]:
+    """Thrust couples the axes: one problem in the stacked unknowns [w_x, w_y, w_z]."""
+    nz = red.n
+    A, lower, upper = _coupled_constraints(red, lim, vehicle)
     P = np.kron(np.eye(3), red.P)
     q = red.q.T.ravel()
     _, w0, info = dposv(P, -q)

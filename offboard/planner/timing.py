@@ -174,4 +174,11 @@ def shortest_feasible_duration(
             lo = mid
         else:
             hi, best = mid, traj
+    # The bisection samples coarsely; at the boundary a limit may still be crossed
+    # between samples. Confirm on a grid ten times denser, stepping out if needed.
+    for _ in range(50):
+        if _is_feasible(best, vehicle, 10 * samples_per_segment):
+            break
+        hi *= 1.0 + rel_tol
+        best = attempt(hi) or best
     return DurationSearch(best, hi, best.duration_s, evaluations)
