@@ -175,7 +175,7 @@ class _Required:
 _REQUIRED = _Required()
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Rotor:
     """One rotor: where it sits and which way it spins.
 
@@ -188,9 +188,11 @@ class Rotor:
     yaw_moment_sign: int
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class VehicleParams:
     """Rigid-body and actuator parameters of one quadrotor (eq. 1-5).
+
+    Compared by identity (it holds arrays): load it once and pass it around.
 
     Attributes:
         name: identifier, e.g. ``hummingbird``.

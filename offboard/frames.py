@@ -145,18 +145,23 @@ def quat_from_euler_zyx(roll_rad: float, pitch_rad: float, yaw_rad: float) -> np
 def euler_zyx_from_rotmat(R: np.ndarray) -> tuple[float, float, float]:
     """``(roll, pitch, yaw)`` in rad of ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (eq. 14).
 
-    Pitch is in [-pi/2, pi/2]; roll and yaw in (-pi, pi].
+    Pitch is in [-pi/2, pi/2], roll and yaw in [-pi, pi]. Pitch comes from atan2 (not
+    asin, which loses digits near +-pi/2). At gimbal lock (pitch = +-pi/2) only
+    yaw -+ roll is defined: roll is returned as 0 and yaw carries the rotation.
     """
-    pitch = -math.asin(max(-1.0, min(1.0, float(R[2, 0]))))
-    roll = math.atan2(float(R[2, 1]), float(R[2, 2]))
-    yaw = math.atan2(float(R[1, 0]), float(R[0, 0]))
-    return roll, pitch, yaw
+    pitch = math.atan2(-float(R[2, 0]), math.hypot(float(R[0, 0]), float(R[1, 0])))
+    if math.hypot(float(R[2, 1]), float(R[2, 2])) < 1e-12:
+        return 0.0, pitch, math.atan2(-float(R[0, 1]), float(R[1, 1]))
+    return math.atan2(float(R[2, 1]), float(R[2, 2])), pitch, math.atan2(float(R[1, 0]), float(R[0, 0]))
 
 
 def yaw_from_quat(q: np.ndarray) -> float:
-    """Z-Y-X yaw (rad, about world z) of a body -> world quaternion."""
+    """Z-Y-X yaw (rad, about world z) of a body -> world quaternion (as :func:`euler_zyx_from_rotmat`)."""
     w, x, y, z = q
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    r10, r00 = 2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)
+    if math.hypot(r10, r00) < 1e-12:  # gimbal lock: the yaw of euler_zyx_from_rotmat
+        return math.atan2(-2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z))
+    return math.atan2(r10, r00)
 
 
 def hat(v: np.ndarray) -> np.ndarray:

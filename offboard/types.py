@@ -1,6 +1,7 @@
 """The value types that cross module boundaries.
 
-All are frozen dataclasses holding numpy arrays. Units are SI and frames are
+All are frozen dataclasses holding numpy arrays (compared by identity, since
+arrays have no single truth value). Units are SI and frames are
 stated on every field: world **ENU**, body **FLU**, quaternions ``[w, x, y, z]``
 rotating body -> world (see :mod:`offboard.frames`). Times are seconds on the
 clock of whoever produced the value (mocap capture time for poses); the math
@@ -20,7 +21,7 @@ import numpy as np
 __all__ = ["Pose", "VehicleState", "FlatOutput", "AttitudeThrust"]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)
 class Pose:
     """A rigid-body pose, as measured by motion capture.
 
@@ -35,7 +36,7 @@ class Pose:
     attitude_q_enu_flu: np.ndarray
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)
 class VehicleState:
     """The full rigid-body state of the paper's eq. (6), with attitude as a quaternion.
 
@@ -54,7 +55,7 @@ class VehicleState:
     omega_flu_rad_s: np.ndarray
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)
 class FlatOutput:
     """The flat outputs y = [r, psi] (eq. 7) and the derivatives the flatness map needs.
 
@@ -83,11 +84,12 @@ class FlatOutput:
     @staticmethod
     def hover(position_m: np.ndarray, yaw_rad: float = 0.0, t_s: float = 0.0) -> "FlatOutput":
         """A reference at rest at ``position_m`` (ENU, m) with heading ``yaw_rad``."""
-        z = np.zeros(3)
-        return FlatOutput(t_s, np.asarray(position_m, dtype=float), z, z, z, z, float(yaw_rad))
+        return FlatOutput(
+            t_s, np.array(position_m, dtype=float), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), float(yaw_rad)
+        )
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, eq=False)
 class AttitudeThrust:
     """What a position-level controller asks of the autopilot's attitude loop.
 

@@ -366,3 +366,26 @@ def test_wrap_angle_arrays():
     assert np.all(w >= -math.pi) and np.all(w < math.pi)
     k = (a - w) / (2 * math.pi)
     np.testing.assert_allclose(k, np.round(k), atol=1e-9)
+
+
+@pytest.mark.parametrize("roll, pitch_sign, yaw", [(0.3, 1.0, 0.5), (1.0, -1.0, -2.0)])
+def test_euler_angles_rebuild_the_rotation_at_gimbal_lock(roll, pitch_sign, yaw):
+    """GIVEN a rotation with pitch at +-90 deg WHEN split into Z-Y-X angles THEN the angles
+    rebuild the same rotation (only yaw -+ roll is defined there), and yaw_from_quat agrees."""
+    from offboard.frames import euler_zyx_from_rotmat, quat_from_euler_zyx, quat_to_rotmat, yaw_from_quat
+
+    q = quat_from_euler_zyx(roll, pitch_sign * np.pi / 2, yaw)
+    R = quat_to_rotmat(q)
+    r, p, y = euler_zyx_from_rotmat(R)
+    np.testing.assert_allclose(quat_to_rotmat(quat_from_euler_zyx(r, p, y)), R, atol=1e-12)
+    assert abs(p - pitch_sign * np.pi / 2) < 1e-12
+    np.testing.assert_allclose(quat_to_rotmat(quat_from_euler_zyx(r, p, yaw_from_quat(q))), R, atol=1e-7)
+
+
+def test_hover_reference_has_independent_zero_vectors():
+    """GIVEN a hover reference WHEN one derivative is changed in place THEN the others stay zero."""
+    from offboard.types import FlatOutput
+
+    h = FlatOutput.hover([1.0, 2.0, 3.0])
+    h.velocity_m_s[0] = 5.0
+    assert h.acceleration_m_s2[0] == 0.0 and h.jerk_m_s3[0] == 0.0 and h.snap_m_s4[0] == 0.0
