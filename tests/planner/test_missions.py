@@ -113,9 +113,8 @@ def test_perch_defaults_land_level_and_keep_the_heading():
     assert traj.yaw_derivative(t1, 0) == pytest.approx(IN_FLIGHT.yaw_rad, abs=1e-9)
 
 
-@pytest.mark.parametrize(
-    "method,duration_s", [(m, d) for m in METHODS for d in (3.0, 1.0, 0.7) if not (m == "osqp" and d < 3.0)]
-)
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("duration_s", [3.0, 1.0, 0.7])
 def test_planned_perch_mission_is_flyable(method, duration_s):
     """GIVEN a perch from the in-flight state 1.5 m along and 0.9 m down, asked in 3, 1 or 0.7 s
     WHEN plan_mission plans it with any method
@@ -137,6 +136,20 @@ def test_an_easy_perch_is_not_slowed_down():
     """
     traj = plan_mission(perch(IN_FLIGHT, np.array([0.5, 0.0, 0.6]), duration_s=3.0), "euler-lagrange", VEHICLE)
     assert traj.duration_s == pytest.approx(3.0, rel=1e-12)
+
+
+def test_a_fast_vertical_perch_needs_more_time_to_keep_thrust_above_eps():
+    """GIVEN a 2 m straight drop from hover to a perch in 1.2 s
+    WHEN planned as asked (Euler-Lagrange), and by plan_mission
+    THEN as asked u1 falls below eps (near free fall: the paper's §VI warning), while
+    plan_mission's trajectory is longer and keeps u1 >= eps on a dense grid.
+    """
+    spec = perch(HOVER_HIGH, np.array([0.0, 0.0, 1.0]), duration_s=1.2)
+    raw = plan(spec, "euler-lagrange")
+    assert np.min(thrust_n(raw, dense(raw))) < VEHICLE.thrust_min_n
+    traj = plan_mission(spec, "euler-lagrange", VEHICLE)
+    assert traj.duration_s > 1.2
+    assert_flyable(traj)
 
 
 def test_osqp_perch_imposes_eps_at_its_samples():
@@ -229,6 +242,20 @@ def test_osqp_thrust_floor_is_the_optimum_cvxopt_finds(order):
         ours = np.polynomial.Polynomial(traj.position_coeffs[seg, :, 2])(tau)
         assert np.max(np.abs(ours - np.polynomial.Polynomial(coeffs[seg])(tau))) <= 1e-5
         assert np.max(np.abs(traj.position_coeffs[seg, :, :2])) <= 1e-12
+
+
+def test_osqp_refuses_a_fully_pinned_perch_that_breaks_the_thrust_floor():
+    """GIVEN the 2 m vertical perch in 1.2 s at order 7: both ends pin position..jerk, so the
+    single segment is fixed completely, and as fixed its thrust falls to ~0.01 N < eps
+    WHEN planned by OSQP with the spec's limits.thrust
+    THEN PlanError (limits: infeasible), as for a fully pinned segment breaking a velocity
+    bound; never a trajectory below eps at OSQP's own sample points.
+    """
+    spec = perch(HOVER_HIGH, np.array([0.0, 0.0, 1.0]), duration_s=1.2, order=7)
+    fixed = plan(spec, "euler-lagrange")
+    assert np.min(thrust_n(fixed, osqp_samples(fixed))) < VEHICLE.thrust_min_n
+    with pytest.raises(PlanError, match=r"^limits(\.thrust)?: infeasible"):
+        plan(spec, "osqp")
 
 
 @pytest.mark.parametrize(

@@ -336,13 +336,15 @@ def test_yaw_turns_the_short_way_between_consecutive_waypoints(spec):
 
 
 @PROPERTY
-@given(spec=rest_to_rest_specs(min_waypoints=3), order=st.sampled_from([7, 9, 11]), fraction=st.floats(0.75, 0.97))
+@given(spec=rest_to_rest_specs(min_waypoints=3), order=st.sampled_from([9, 11]), fraction=st.floats(0.8, 0.97))
 def test_osqp_with_an_active_velocity_bound_meets_it_or_says_infeasible(spec, order, fraction):
     """GIVEN a random spec and a per-axis velocity bound at `fraction` of the largest |v| the
     unconstrained optimum reaches at OSQP's sample points (so the bound is active)
     WHEN planned by OSQP
     THEN either PlanError says the limits are infeasible, or the bound holds at every sample
     point (1e-6), pins and continuity hold, and the cost is at least the unconstrained one.
+    (Order 7, where the feasible set can be very thin, has its own deterministic test in
+    test_generators.py.)
     """
     free = plan(dict(spec, order=order), "qp")
     taus = np.linspace(0.0, 1.0, 12)

@@ -238,6 +238,26 @@ def _hover_tour(offset) -> dict:
     return {"waypoints": wps, "time_allocation": {"weight": 10.0}}
 
 
+@pytest.mark.parametrize("offset", [(10.0, 20.0, 0.0), (100.0, 200.0, 10.0)])
+def test_time_allocation_is_translation_invariant(offset):
+    """GIVEN a tour that stops at B twice (a hover segment B -> B at rest costs 0 whatever its
+    duration) and the same tour shifted by `offset` metres
+    WHEN times are allocated (weight 10)
+    THEN the shifted tour gets the same times to 1e-6 s: the snap cost depends on
+    displacements only. In particular the hover segment is at min_segment_s (its cost is 0,
+    only rho T counts), and A -> B, a rest-to-rest segment of 2 m, gets the closed-form
+    (7 * 100800 * 2^2 / 10)^(1/8) s; and the analytic dJ/dT of the hover segment is 0.
+    """
+    base = np.diff(allocate_times(parse_spec(_hover_tour((0.0, 0.0, 0.0)))).times_s)
+    assert base[0] == pytest.approx((7 * 100800 * 4 / 10.0) ** (1 / 8), rel=1e-6)
+    assert base[1] == pytest.approx(0.05, abs=1e-9)
+    problem = parse_spec(_hover_tour(offset))
+    shifted = np.diff(allocate_times(problem).times_s)
+    assert np.max(np.abs(shifted - base)) <= 1e-6, (shifted, base)
+    _, dJ = cost_and_gradient(problem, np.array([4.8, 0.2, 4.9]))
+    assert abs(dJ[1]) <= 1e-9 * np.max(np.abs(dJ)), dJ
+
+
 # --- shortest feasible duration -------------------------------------------------------
 
 
@@ -304,7 +324,7 @@ def allocation_specs(draw) -> tuple[dict, float]:
     n = draw(st.integers(2, 5))
     points = draw(st.lists(st.tuples(_coordinate, _coordinate, _coordinate), min_size=n, max_size=n))
     weight = draw(st.floats(1.0, 100.0))
-    # Hover segments (no displacement) are left to a dedicated test.
+    # Hover segments (no displacement) are covered by the translation test above.
     assume(all(math.dist(a, b) >= 0.5 for a, b in zip(points, points[1:])))
     wps = [{"position": list(p)} for p in points]
     wps[0]["t"] = draw(st.floats(-5.0, 5.0))
