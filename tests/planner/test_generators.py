@@ -800,9 +800,8 @@ def test_osqp_at_order_7_matches_a_scalar_search_over_the_one_free_derivative():
         plan(dict(grasp_spec(), order=7, limits={"velocity_m_s": [too_low, 5.0, 5.0]}), "osqp")
 
 
-@pytest.mark.parametrize(
-    "order,method", [(o, m) for o in (15, 17, 19, 21) for m in ("qp", "osqp") if (o, m) != (21, "osqp")]
-)
+@pytest.mark.parametrize("method", ["qp", "osqp"])
+@pytest.mark.parametrize("order", [15, 17, 19, 21])
 def test_reported_cost_is_the_snap_integral_up_to_the_highest_order(method, order):
     """GIVEN the grasp at the high orders the spec accepts (up to 21)
     WHEN planned by the QP or OSQP (inactive bound)
