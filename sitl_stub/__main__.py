@@ -44,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     mode.add_argument("--realtime", action="store_true", help="follow the wall clock times --speed (the default)")
     ap.add_argument("--speed", type=float, default=1.0, help="real-time factor (lockstep: pace while no client streams)")
     ap.add_argument("--duration", type=float, default=None, help="stop after this much simulated time, s")
-    ap.add_argument("--scenario", default="default", help="scenario: name in configs/scenarios/ or path: world, physics options, initial state (default: default)")
+    ap.add_argument("--scenario", default="default", help="scenario: name in configs/scenarios/ or path: world, physics options, initial state")
     ap.add_argument("--vehicles", type=int, default=1, help="number of vehicle instances (instance i adds i to ports)")
     ap.add_argument("--seed", type=int, default=0, help="seed of physics disturbances and mocap noise")
     ap.add_argument("--spacing", type=float, default=1.5, help="distance between vehicles along east, m")
