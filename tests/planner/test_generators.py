@@ -833,3 +833,39 @@ def test_reported_yaw_cost_is_the_yaw_acceleration_integral(method, order):
         exact += float((a * a).integ()(traj.durations_s[seg]))
     assert exact > 0
     assert traj.yaw_cost == pytest.approx(exact, rel=1e-9)
+
+
+@pytest.mark.parametrize(
+    "problem,limits,k,axis,bound,upper",
+    [
+        ("grasp", {"acceleration_m_s2": [1.7, 5.0, 5.0]}, 2, 0, 1.7, None),
+        ("slalom", {"position_min_m": [-1.0, -5.0, 0.0], "position_max_m": [5.0, 5.0, 2.0]}, 0, 2, 2.0, True),
+        ("slalom", {"position_min_m": [-1.0, -1.01, 0.0], "position_max_m": [5.0, 5.0, 5.0]}, 0, 1, -1.01, False),
+    ],
+    ids=["acceleration", "box-top", "box-side"],
+)
+def test_osqp_acceleration_and_position_limits_hold_at_the_samples(problem, limits, k, axis, bound, upper):
+    """GIVEN a problem whose unconstrained optimum breaks an acceleration bound or a position
+    box (z above 2.0 m, y below -1.01 m for the five-waypoint problem) at OSQP's samples
+    WHEN planned by OSQP at order 11 with that limit
+    THEN the limit holds at every sample (1e-6), pins and continuity hold, and the cost is
+    above the unconstrained optimum.
+    """
+    spec = dict(PROBLEMS[problem](), order=11)
+    free = plan(spec, "qp")
+    traj = plan(dict(spec, limits=limits), "osqp")
+    s = _sample_times(traj)
+
+    def measure(tr):
+        v = tr.position_derivative(s, k)[:, axis]
+        return np.abs(v) if upper is None else v
+
+    if upper is None or upper:
+        assert np.max(measure(free)) > bound + 1e-3  # active
+        assert np.max(measure(traj)) <= bound + 1e-6
+    else:
+        assert np.min(measure(free)) < bound - 1e-3
+        assert np.min(measure(traj)) >= bound - 1e-6
+    assert_pins_met(traj, spec)
+    assert_continuous(traj)
+    assert traj.cost > free.cost * (1 + 1e-6)
