@@ -70,9 +70,9 @@ def assert_flyable(traj, n: int = 20001) -> None:
     """Thrust in [eps, max] and tilt <= max on a dense grid (here), and the planner's full check."""
     t = dense(traj, n)
     u1 = thrust_n(traj, t)
-    assert np.min(u1) >= VEHICLE.thrust_min_n - 1e-3, np.min(u1)
-    assert np.max(u1) <= VEHICLE.thrust_max_n + 1e-3, np.max(u1)
-    assert np.max(tilt_rad(traj, t)) <= VEHICLE.max_tilt_rad + 1e-3
+    assert np.min(u1) >= VEHICLE.thrust_min_n, np.min(u1)  # never below eps (§VI), not even between samples
+    assert np.max(u1) <= VEHICLE.thrust_max_n, np.max(u1)
+    assert np.max(tilt_rad(traj, t)) <= VEHICLE.max_tilt_rad
     report = check_feasibility(traj.sample(np.linspace(traj.start_time_s, traj.end_time_s, 801)), VEHICLE)
     assert report.feasible, str(report)
 
