@@ -289,3 +289,27 @@ def test_plan_error_is_a_value_error():
     """
     assert issubclass(PlanError, ValueError)
     assert re.match(r"^method:", str(pytest.raises(ValueError, plan, grasp_spec(), "x").value))
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_planning_leaves_the_spec_unchanged_and_is_repeatable(method):
+    """GIVEN a valid spec (yaw across +-pi, limits for OSQP) and a deep copy of it
+    WHEN it is planned twice, once as a dict and once as its parsed problem
+    THEN the dict still equals the copy (nothing written into the caller's data), and the
+    three plans give identical coefficients.
+    """
+    from offboard.planner import parse_spec
+
+    spec = grasp_spec()
+    spec["waypoints"][0]["yaw"] = 3.0
+    spec["waypoints"][2]["yaw"] = -3.0
+    spec["limits"] = {"velocity_m_s": 1.2} if method == "osqp" else {}
+    before = copy.deepcopy(spec)
+    first = plan(spec, method)
+    assert spec == before
+    problem = parse_spec(spec)
+    second, third = plan(spec, method), plan(problem, method)
+    for other in (second, third):
+        assert (other.position_coeffs == first.position_coeffs).all()
+        assert (other.yaw_coeffs == first.yaw_coeffs).all()
+        assert (other.times_s == first.times_s).all()
