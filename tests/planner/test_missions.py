@@ -375,3 +375,36 @@ def test_mission_specs_are_plain_specs_with_thrust_limits():
     t = dense(ref, 2001)
     for method in ("qp", "osqp"):
         assert np.max(np.abs(plan(p, method).position_derivative(t, 0) - ref.position_derivative(t, 0))) <= 1e-6
+
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+_small = st.floats(-1.0, 1.0, allow_nan=False, allow_infinity=False)
+_vec = st.tuples(_small, _small, _small)
+
+
+@settings(derandomize=True, deadline=None, max_examples=40)
+@given(
+    position=st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(1.0, 3.0)),
+    velocity=_vec, acceleration=_vec, jerk=_vec,
+    yaw=st.floats(-math.pi, math.pi), perch_point=st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(0.0, 0.8)),
+    duration_s=st.floats(0.8, 4.0), descent=st.floats(0.0, 0.5), method=st.sampled_from(["euler-lagrange", "qp"]),
+)
+def test_random_perches_from_random_flight_states_are_flyable_and_land_as_commanded(
+    position, velocity, acceleration, jerk, yaw, perch_point, duration_s, descent, method
+):
+    """GIVEN a random in-flight state (|v|, |a|, |j| components up to 1) and a random perch
+    point below it, a random requested duration and descent speed
+    WHEN plan_mission plans the perch
+    THEN it starts in that state, ends at the perch point with velocity (0, 0, -descent),
+    zero acceleration and jerk, is not faster than asked, and u1 stays in [eps, max] and the
+    tilt within its limit on a dense grid.
+    """
+    start = state(0.0, position, velocity, acceleration, jerk, yaw=yaw)
+    spec = perch(start, np.array(perch_point), duration_s=duration_s, descent_speed_m_s=descent)
+    traj = plan_mission(spec, method, VEHICLE)
+    assert traj.duration_s >= duration_s * (1 - 1e-12)
+    assert_state(traj, 0.0, position, velocity, acceleration, jerk)
+    assert_state(traj, traj.end_time_s, perch_point, [0.0, 0.0, -descent], [0, 0, 0], [0, 0, 0])
+    assert_flyable(traj, n=4001)
