@@ -18,6 +18,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from offboard.config import load_vehicle
 from offboard.planner import METHODS, PlanError, plan
@@ -376,9 +378,6 @@ def test_mission_specs_are_plain_specs_with_thrust_limits():
     for method in ("qp", "osqp"):
         assert np.max(np.abs(plan(p, method).position_derivative(t, 0) - ref.position_derivative(t, 0))) <= 1e-6
 
-
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 _small = st.floats(-1.0, 1.0, allow_nan=False, allow_infinity=False)
 _vec = st.tuples(_small, _small, _small)

@@ -19,6 +19,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 from numpy.polynomial import Polynomial
 
 from offboard.config import load_vehicle
@@ -312,9 +314,6 @@ def test_no_feasible_duration_is_a_plan_error():
     with pytest.raises(PlanError, match=r"^waypoints: no feasible trajectory"):
         shortest_feasible_duration(parse_spec(spec), vehicle, max_scale=8.0)
 
-
-from hypothesis import assume, given, settings
-from hypothesis import strategies as st
 
 _coordinate = st.floats(-4.0, 4.0, allow_nan=False, allow_infinity=False)
 
