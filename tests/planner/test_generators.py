@@ -869,3 +869,91 @@ def test_osqp_acceleration_and_position_limits_hold_at_the_samples(problem, limi
     assert_pins_met(traj, spec)
     assert_continuous(traj)
     assert traj.cost > free.cost * (1 + 1e-6)
+
+
+# --- uneven segment times against exact rational arithmetic ----------------------------------
+
+
+def _exact_min_snap(spec: dict) -> tuple[np.ndarray, list]:
+    """The minimum-snap trajectory in exact rational arithmetic (fractions.Fraction).
+
+    Each segment is the 7th-order polynomial of its end derivatives 0..3 (eq. 33, real time
+    s = t - t_i); the snap integral is the exact quadratic form d^T K d; the free
+    derivatives solve K_ff d_f = -K_fp d_p by exact Gauss-Jordan elimination. The spec's
+    floats are converted exactly, so the only rounding is the final conversion to float.
+    Returns (times, per segment and axis the float coefficients in s).
+    """
+    from fractions import Fraction as F
+
+    def solve(A, B):
+        n = len(A)
+        M = [row[:] + rhs[:] for row, rhs in zip(A, B)]
+        for c in range(n):
+            p = next(r for r in range(c, n) if M[r][c] != 0)
+            M[c], M[p] = M[p], M[c]
+            M[c] = [v / M[c][c] for v in M[c]]
+            for r in range(n):
+                if r != c and M[r][c] != 0:
+                    f = M[r][c]
+                    M[r] = [a - f * b for a, b in zip(M[r], M[c])]
+        return [row[n:] for row in M]
+
+    fact = lambda j, k: F(math.factorial(j), math.factorial(j - k))
+    wps = spec["waypoints"]
+    times = [F(w["t"]) for w in wps]
+    n, N = len(times) - 1, 4 * len(times)
+    K = [[F(0)] * N for _ in range(N)]
+    inverses = []
+    for i in range(n):
+        T = times[i + 1] - times[i]
+        rows = [[fact(j, k) * s ** (j - k) if j >= k else F(0) for j in range(8)] for s in (F(0), T) for k in range(4)]
+        inv = solve(rows, [[F(int(a == b)) for b in range(8)] for a in range(8)])
+        Q = [[fact(a, 4) * fact(b, 4) * T ** (a + b - 7) / (a + b - 7) if a >= 4 and b >= 4 else F(0) for b in range(8)] for a in range(8)]
+        H = [[sum(inv[c][a] * Q[c][e] * inv[e][b] for c in range(4, 8) for e in range(4, 8)) for b in range(8)] for a in range(8)]
+        idx = [4 * i + k for k in range(4)] + [4 * (i + 1) + k for k in range(4)]
+        for a in range(8):
+            for b in range(8):
+                K[idx[a]][idx[b]] += H[a][b]
+        inverses.append((inv, idx))
+    values = [[F(0)] * 3 for _ in range(N)]
+    fixed = set()
+    for i, k, v in pinned(spec):
+        values[4 * i + k] = [F(float(x)) for x in v]
+        fixed.add(4 * i + k)
+    free = [q for q in range(N) if q not in fixed]
+    if free:
+        rhs = [[-sum(K[a][b] * values[b][ax] for b in fixed) for ax in range(3)] for a in free]
+        for q, sol in zip(free, solve([[K[a][b] for b in free] for a in free], rhs)):
+            values[q] = sol
+    coeffs = []
+    for inv, idx in inverses:
+        coeffs.append([[float(sum(inv[a][b] * values[idx[b]][ax] for b in range(8))) for a in range(8)] for ax in range(3)])
+    return np.array([float(t) for t in times]), coeffs
+
+
+@pytest.mark.parametrize(
+    "method,order,short_s",
+    [(m, o, d) for d in (0.1, 0.05) for m, o in (("euler-lagrange", 7), ("qp", 7), ("qp", 11), ("qp", 13), ("osqp", 11))
+     if not (d == 0.05 and m == "qp" and o in (7, 13))],
+)
+def test_a_short_segment_between_long_ones_is_still_exact(method, order, short_s):
+    """GIVEN 4 s, `short_s` and 4 s segments (down to time allocation's default min_segment_s,
+    0.05 s: a duration ratio of 80) through waypoints at 0.5 m/s, rest at both ends
+    WHEN planned
+    THEN the trajectory equals the exact rational-arithmetic minimum-snap solution to 1e-6 m.
+    """
+    rest = _rest()
+    spec = {
+        "waypoints": [
+            {"t": 0.0, "position": [0.0, 0.0, 1.0], **rest},
+            {"t": 4.0, "position": [2.0, 0.0, 1.0]},
+            {"t": 4.0 + short_s, "position": [2.0 + 0.5 * short_s, 0.0, 1.0]},
+            {"t": 8.0 + short_s, "position": [4.0, 0.0, 1.0], **rest},
+        ]
+    }
+    times, exact = _exact_min_snap(spec)
+    traj = plan(with_method(spec, method, order), method)
+    for seg in range(traj.n_segments):
+        t = np.linspace(times[seg], times[seg + 1], 401)[1:-1]
+        truth = np.stack([Polynomial(exact[seg][ax])(t - times[seg]) for ax in range(3)], axis=1)
+        assert np.max(np.abs(traj.position_derivative(t, 0) - truth)) <= 1e-6, seg
