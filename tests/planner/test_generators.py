@@ -933,8 +933,8 @@ def _exact_min_snap(spec: dict) -> tuple[np.ndarray, list]:
 
 @pytest.mark.parametrize(
     "method,order,short_s",
-    [(m, o, d) for d in (0.1, 0.05) for m, o in (("euler-lagrange", 7), ("qp", 7), ("qp", 11), ("qp", 13), ("osqp", 11))
-     if not (d == 0.05 and m == "qp" and o in (7, 13))],
+    [(m, o, d) for d in (0.1, 0.05) for m, o in METHOD_ORDERS
+     if not (d == 0.05 and (m, o) in (("qp", 7), ("qp", 9), ("qp", 13), ("osqp", 9), ("osqp", 13)))],
 )
 def test_a_short_segment_between_long_ones_is_still_exact(method, order, short_s):
     """GIVEN 4 s, `short_s` and 4 s segments (down to time allocation's default min_segment_s,
