@@ -284,21 +284,28 @@ class LQRFullStateController:
         g = self._g
         cpsi, spsi = math.cos(yaw_d), math.sin(yaw_d)
 
-        # Reference flat state: attitude (eq. 9-13), rates and accelerations (eq. 15-23).
-        # eq. (9-12) inline (as flat_axes), then the rates and accelerations of eq. (15-23).
+        # Reference flat state: attitude (eq. 9-13, inline as base.flat_axes), then the
+        # rates and accelerations of eq. (15-23). The two singular references get no
+        # feed-forward rates (as base.reference_feedforward) instead of a division by zero.
         tz = az + g
         tn = math.sqrt(ax * ax + ay * ay + tz * tz)
         if tn > 1e-6:
             b3x, b3y, b3z = ax / tn, ay / tn, tz / tn
             b1x, b1y, b1z = cpsi * b3z, spsi * b3z, -spsi * b3y - cpsi * b3x
-            n = 1.0 / math.sqrt(b1x * b1x + b1y * b1y + b1z * b1z)
-            b1x, b1y, b1z = b1x * n, b1y * n, b1z * n
+            n = math.sqrt(b1x * b1x + b1y * b1y + b1z * b1z)
+            if n > 1e-9:
+                b1x, b1y, b1z = b1x / n, b1y / n, b1z / n
+            else:  # b3 along c2 (eq. 11): no heading; b1 = c1, its limit as b3 tips up to c2
+                b1x, b1y, b1z = cpsi, spsi, 0.0
             b2x, b2y, b2z = b3y * b1z - b3z * b1y, b3z * b1x - b3x * b1z, b3x * b1y - b3y * b1x
-            rw1, rw2, rw3, dw1, dw2, dw3 = flat_feedforward(
-                b1x, b1y, b1z, b2x, b2y, b2z, b3x, b3y, b3z, cpsi, spsi, tn, jx, jy, jz, sx, sy, sz,
-                float(reference.yaw_rate_rad_s), float(reference.yaw_acceleration_rad_s2),
-            )  # fmt: skip
-        else:  # free-fall reference: level at the reference yaw, no feed-forward
+            if n > 1e-9:
+                rw1, rw2, rw3, dw1, dw2, dw3 = flat_feedforward(
+                    b1x, b1y, b1z, b2x, b2y, b2z, b3x, b3y, b3z, cpsi, spsi, tn, jx, jy, jz, sx, sy, sz,
+                    float(reference.yaw_rate_rad_s), float(reference.yaw_acceleration_rad_s2),
+                )  # fmt: skip
+            else:
+                rw1 = rw2 = rw3 = dw1 = dw2 = dw3 = 0.0
+        else:  # free-fall reference (eq. 9): level at the reference yaw, no feed-forward
             b1x, b1y, b1z, b2x, b2y, b2z, b3x, b3y, b3z = cpsi, spsi, 0.0, -spsi, cpsi, 0.0, 0.0, 0.0, 1.0
             tn = rw1 = rw2 = rw3 = dw1 = dw2 = dw3 = 0.0
         roll_d = math.atan2(b2z, b3z)

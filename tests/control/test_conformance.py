@@ -142,3 +142,20 @@ def test_free_fall_reference_gives_a_finite_command(name, vehicle_name):
     out = make_controller(name, v, g).update(0.0, hover_state([0.0, 0.0, 2.0]), ref)
     assert np.all(np.isfinite(out.attitude_q_enu_flu)) and np.all(np.isfinite(out.body_rate_flu_rad_s))
     assert out.thrust_n >= g.limits.thrust_min_n
+
+
+@pytest.mark.parametrize("name,vehicle_name", CASES)
+@pytest.mark.parametrize("yaw_rad", [0.0, 1.0])
+def test_thrust_along_c2_reference_gives_a_finite_command(name, vehicle_name, yaw_rad):
+    """GIVEN a reference whose thrust r'' + g a3 is horizontal along c2 (b3 = c2: no heading, eq. 11) WHEN updated
+    THEN no exception, the outputs are finite, the quaternion is a unit one and thrust is within its limits."""
+    v, g = vehicle_and_gains(vehicle_name)
+    c2 = np.array([-math.sin(yaw_rad), math.cos(yaw_rad), 0.0])
+    acc = 5.0 * c2 - np.array([0.0, 0.0, v.gravity_m_s2])
+    ref = FlatOutput(0.0, np.array([0.0, 0.0, 2.0]), np.zeros(3), acc, np.ones(3), np.ones(3), yaw_rad, 0.2, 0.1)
+    out = make_controller(name, v, g).update(0.0, hover_state([0.0, 0.0, 2.0]), ref)
+    assert np.all(np.isfinite(out.attitude_q_enu_flu)) and abs(np.linalg.norm(out.attitude_q_enu_flu) - 1.0) < 1e-12
+    assert np.all(np.isfinite(out.body_rate_flu_rad_s)) and np.all(np.isfinite(out.angular_acceleration_flu_rad_s2))
+    assert g.limits.thrust_min_n <= out.thrust_n <= g.limits.thrust_max_n
+    if out.moments_flu_n_m is not None:
+        assert np.all(np.isfinite(out.moments_flu_n_m))
