@@ -41,7 +41,7 @@ def test_a_downward_demand_gives_the_least_upward_thrust():
     assert sat and fz > 0.0 and math.hypot(fx, fy, fz) == pytest.approx(0.5)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(derandomize=True, max_examples=300, deadline=None)
 @given(
     fx=st.floats(-100, 100), fy=st.floats(-100, 100), fz=st.floats(-100, 100),
     tilt_deg=st.floats(5.0, 85.0), tmin=st.floats(0.1, 2.0), tmax=st.floats(5.0, 50.0), margin=st.floats(0.0, 4.0),
@@ -58,7 +58,7 @@ def test_limits_always_hold(fx, fy, fz, tilt_deg, tmin, tmax, margin):
         assert gx * fx + gy * fy > 0.0
 
 
-@settings(max_examples=300, deadline=None)
+@settings(derandomize=True, max_examples=300, deadline=None)
 @given(roll=st.floats(-50, 50), pitch=st.floats(-50, 50), tilt_deg=st.floats(5.0, 85.0))
 def test_roll_pitch_tilt_limit_holds_for_any_linear_setpoint(roll, pitch, tilt_deg):
     """GIVEN any (unbounded) roll/pitch from a linear law WHEN limited THEN the true tilt acos(cos r cos p) <= max."""

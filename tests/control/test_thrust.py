@@ -25,7 +25,7 @@ def test_px4_model_values():
     assert m.newtons_to_normalized(m.normalized_to_newtons(0.5)) == pytest.approx(0.5)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(derandomize=True, max_examples=200, deadline=None)
 @given(fac=st.floats(0.0, 1.0), cmd=st.floats(0.0, 1.0))
 def test_round_trip_and_monotone(fac, cmd):
     """GIVEN any THR_MDL_FAC and command WHEN mapped to newtons and back THEN the command returns; the map is increasing."""
