@@ -114,7 +114,7 @@ class SimParams:
         status_interval_s: period of the live status line (wall), s.
     """
 
-    physics_dt_s: float = 0.002
+    physics_dt_s: float = 0.001
     mocap_rate_hz: float = 100.0
     lockstep_answer_timeout_s: float = 0.05
     lockstep_stream_window_s: float = 0.5

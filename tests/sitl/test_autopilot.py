@@ -443,7 +443,9 @@ def closed_loop(law: str = "se3"):
 
 
 def fly(v, seconds: float, each=None):
-    dt = 0.002
+    from sitl_stub.sim import SimParams
+
+    dt = SimParams().physics_dt_s  # the loop's default step
     for _ in range(int(round(seconds / dt))):
         if each is not None:
             each(v.quad.state.t_s)
