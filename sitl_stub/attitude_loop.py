@@ -124,16 +124,20 @@ def load_position_loop_params(t: Table) -> PositionLoopParams:
 
 def desired_attitude_from_thrust(thrust_dir_enu: np.ndarray, yaw_rad: float) -> np.ndarray:
     """R_d (3x3, FLU -> ENU) with b3 along ``thrust_dir_enu`` and heading ``yaw_rad`` (eq. 8-12)."""
-    b3 = thrust_dir_enu / np.linalg.norm(thrust_dir_enu)
-    c1 = np.array([math.cos(yaw_rad), math.sin(yaw_rad), 0.0])
-    b2 = np.cross(b3, c1)
-    n = np.linalg.norm(b2)
+    # plain floats: np.cross and np.linalg.norm on 3-vectors cost microseconds each, and this
+    # runs at every physics step in the hold / takeoff / land modes
+    fx, fy, fz = (float(x) for x in thrust_dir_enu)
+    n3 = math.sqrt(fx * fx + fy * fy + fz * fz)
+    b3x, b3y, b3z = fx / n3, fy / n3, fz / n3
+    c1x, c1y = math.cos(yaw_rad), math.sin(yaw_rad)
+    b2x, b2y, b2z = -b3z * c1y, b3z * c1x, b3x * c1y - b3y * c1x  # b3 x c1 (c1 has no z)
+    n = math.sqrt(b2x * b2x + b2y * b2y + b2z * b2z)
     if n < 1e-6:  # b3 horizontal along the heading: pick any b2 orthogonal to b3
-        b2 = np.cross(b3, np.array([0.0, 1.0, 0.0]))
-        n = np.linalg.norm(b2)
-    b2 /= n
-    b1 = np.cross(b2, b3)
-    return np.column_stack([b1, b2, b3])
+        b2x, b2y, b2z = -b3z, 0.0, b3x  # b3 x (0, 1, 0)
+        n = math.sqrt(b2x * b2x + b2z * b2z)
+    b2x, b2y, b2z = b2x / n, b2y / n, b2z / n
+    b1x, b1y, b1z = b2y * b3z - b2z * b3y, b2z * b3x - b2x * b3z, b2x * b3y - b2y * b3x  # b2 x b3
+    return np.array([[b1x, b2x, b3x], [b1y, b2y, b3y], [b1z, b2z, b3z]])
 
 
 class InnerLoop:
@@ -156,9 +160,23 @@ class InnerLoop:
         self._rate_integral = np.zeros(3)
         self._prev_omega: np.ndarray | None = None
         self._vel_integral = np.zeros(3)
-        self.last_attitude_q_enu_flu = np.array([1.0, 0.0, 0.0, 0.0])
+        self._last_R_d: np.ndarray | None = None  # R_d of the last step; its quaternion on demand
+        self._last_q_d = np.array([1.0, 0.0, 0.0, 0.0])
         self.last_body_rate_flu_rad_s = np.zeros(3)
         self.last_thrust_n = 0.0
+        # an AttitudeDemand is the same object from one offboard setpoint to the next (the autopilot
+        # caches it), so its R_d and body rates are converted once per setpoint, not per step
+        self._attitude_demand: AttitudeDemand | None = None
+        self._attitude_R_d = np.eye(3)
+        self._attitude_omega_d = _ZERO3
+
+    @property
+    def last_attitude_q_enu_flu(self) -> np.ndarray:
+        """The attitude target of the last step, [w, x, y, z], FLU -> ENU (for ATTITUDE_TARGET)."""
+        if self._last_R_d is not None:
+            self._last_q_d = frames.rotmat_to_quat(self._last_R_d)
+            self._last_R_d = None
+        return self._last_q_d
 
     def reset(self) -> None:
         self._rate_integral[:] = 0.0
@@ -184,8 +202,11 @@ class InnerLoop:
             omega_d = np.zeros(3)
         elif isinstance(demand, AttitudeDemand):
             self._vel_integral[:] = 0.0
-            R_d = frames.quat_to_rotmat(demand.attitude_q_enu_flu)
-            omega_d = np.asarray(demand.body_rate_ff_flu_rad_s, dtype=float)
+            if demand is not self._attitude_demand:
+                self._attitude_demand = demand
+                self._attitude_R_d = frames.quat_to_rotmat(demand.attitude_q_enu_flu)
+                self._attitude_omega_d = np.asarray(demand.body_rate_ff_flu_rad_s, dtype=float)
+            R_d, omega_d = self._attitude_R_d, self._attitude_omega_d
             thrust_n = demand.thrust_n
         elif isinstance(demand, RateDemand):
             self._vel_integral[:] = 0.0
@@ -194,7 +215,7 @@ class InnerLoop:
             return demand.thrust_n, self._rate_law(dt_s, omega, self.last_body_rate_flu_rad_s)
         else:
             raise TypeError(f"unknown demand {demand!r}")
-        self.last_attitude_q_enu_flu = frames.rotmat_to_quat(R_d)
+        self._last_R_d = R_d
         self.last_body_rate_flu_rad_s = omega_d
         self.last_thrust_n = thrust_n
         if self.params.law == "se3":
@@ -254,32 +275,41 @@ class InnerLoop:
     # --- position loop ------------------------------------------------------------
 
     def _position(self, dt_s: float, state: VehicleState, R: np.ndarray, d: PositionDemand):
+        # plain floats per axis: numpy's clip, norm and array construction on 3-vectors cost more
+        # than the arithmetic, and this runs at every physics step in hold / takeoff / land
         pp = self.position
         v = self.vehicle
-        pos = np.asarray(state.position_enu_m, dtype=float)
-        vel = np.asarray(state.velocity_enu_m_s, dtype=float)
-        err = d.position_enu_m - pos
-        vel_sp = np.asarray(d.velocity_enu_m_s, dtype=float).copy()
-        vel_sp[:2] += pp.MPC_XY_P * err[:2]
+        px, py, pz = (float(x) for x in state.position_enu_m)
+        vx, vy, vz = (float(x) for x in state.velocity_enu_m_s)
+        dx, dy, dz = (float(x) for x in d.position_enu_m)
+        sx, sy, sz = (float(x) for x in d.velocity_enu_m_s)
+        sx += pp.MPC_XY_P * (dx - px)
+        sy += pp.MPC_XY_P * (dy - py)
         if d.track_z:
-            vel_sp[2] += pp.MPC_Z_P * err[2]
-        h = float(np.linalg.norm(vel_sp[:2]))
+            sz += pp.MPC_Z_P * (dz - pz)
+        h = math.hypot(sx, sy)
         if h > pp.MPC_XY_VEL_MAX:
-            vel_sp[:2] *= pp.MPC_XY_VEL_MAX / h
-        vel_sp[2] = float(np.clip(vel_sp[2], -pp.MPC_Z_VEL_MAX_DN, min(pp.MPC_Z_VEL_MAX_UP, d.max_climb_m_s)))
-        verr = vel_sp - vel
-        gains_p = np.array([pp.MPC_XY_VEL_P_ACC, pp.MPC_XY_VEL_P_ACC, pp.MPC_Z_VEL_P_ACC])
-        gains_i = np.array([pp.MPC_XY_VEL_I_ACC, pp.MPC_XY_VEL_I_ACC, pp.MPC_Z_VEL_I_ACC])
-        self._vel_integral = np.clip(self._vel_integral + gains_i * verr * dt_s, -3.0, 3.0)
-        acc = gains_p * verr + self._vel_integral
-        force = v.mass_kg * (acc + v.gravity_m_s2 * _E3)
-        force[2] = max(force[2], v.thrust_min_n)
+            sx *= pp.MPC_XY_VEL_MAX / h
+            sy *= pp.MPC_XY_VEL_MAX / h
+        sz = min(max(sz, -pp.MPC_Z_VEL_MAX_DN), min(pp.MPC_Z_VEL_MAX_UP, d.max_climb_m_s))
+        ex, ey, ez = sx - vx, sy - vy, sz - vz
+        vi = self._vel_integral  # clipped to +-3 m/s^2 per axis
+        ix = min(max(float(vi[0]) + pp.MPC_XY_VEL_I_ACC * ex * dt_s, -3.0), 3.0)
+        iy = min(max(float(vi[1]) + pp.MPC_XY_VEL_I_ACC * ey * dt_s, -3.0), 3.0)
+        iz = min(max(float(vi[2]) + pp.MPC_Z_VEL_I_ACC * ez * dt_s, -3.0), 3.0)
+        vi[0], vi[1], vi[2] = ix, iy, iz
+        m = v.mass_kg
+        fx = m * (pp.MPC_XY_VEL_P_ACC * ex + ix)
+        fy = m * (pp.MPC_XY_VEL_P_ACC * ey + iy)
+        fz = max(m * (pp.MPC_Z_VEL_P_ACC * ez + iz + v.gravity_m_s2), v.thrust_min_n)
         # PX4's tilt limit: keep the vertical component, shrink the horizontal one
         tilt_max = min(math.radians(pp.MPC_TILTMAX_AIR_deg), v.max_tilt_rad)
-        hmax = force[2] * math.tan(tilt_max)
-        fh = float(np.linalg.norm(force[:2]))
+        hmax = fz * math.tan(tilt_max)
+        fh = math.hypot(fx, fy)
         if fh > hmax:
-            force[:2] *= hmax / fh
-        R_d = desired_attitude_from_thrust(force, d.yaw_rad)
-        thrust_n = float(np.clip(force @ R[:, 2], v.thrust_min_n, v.thrust_max_n))  # eq. (53)
+            fx *= hmax / fh
+            fy *= hmax / fh
+        R_d = desired_attitude_from_thrust((fx, fy, fz), d.yaw_rad)
+        b3z_along = fx * float(R[0, 2]) + fy * float(R[1, 2]) + fz * float(R[2, 2])
+        thrust_n = min(max(b3z_along, v.thrust_min_n), v.thrust_max_n)  # eq. (53)
         return R_d, thrust_n

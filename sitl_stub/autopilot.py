@@ -475,6 +475,7 @@ class Autopilot:
         self._position_enu_m = self.home_enu_m.copy()
         self._velocity_enu_m_s = np.zeros(3)
         self._yaw_rad = float(initial_yaw_rad)
+        self._offboard_cache: tuple = (None, None, None)  # (setpoint, params, its demand), by identity
         self.landed = True
         self._ground_since_s: float | None = 0.0
         self._landed_since_s: float | None = 0.0
@@ -870,7 +871,8 @@ class Autopilot:
                 self._text(4, "Vision odometry lost: stale for more than %.2f s" % self.params.vision_timeout_s)
 
     def _update_land_detector(self, t_s: float, on_ground: bool) -> None:
-        slow = float(np.linalg.norm(self._velocity_enu_m_s)) < self.params.LNDMC_Z_VEL_MAX
+        vx, vy, vz = self._velocity_enu_m_s  # math on floats: np.linalg.norm costs ~3 us per step
+        slow = math.sqrt(vx * vx + vy * vy + vz * vz) < self.params.LNDMC_Z_VEL_MAX
         if on_ground and slow:
             if self._ground_since_s is None:
                 self._ground_since_s = t_s
@@ -951,7 +953,13 @@ class Autopilot:
             return IdleDemand(armed=False)
         s = self.nav_state
         if s is NavState.OFFBOARD and self.last_setpoint is not None:
-            return self._offboard_demand(self.last_setpoint)
+            # one setpoint (and the same parameters) gives one demand: built once per setpoint, not
+            # per physics step; the inner loop relies on this to convert its attitude once
+            sp, params, demand = self._offboard_cache
+            if sp is not self.last_setpoint or params is not self.params:
+                demand = self._offboard_demand(self.last_setpoint)
+                self._offboard_cache = (self.last_setpoint, self.params, demand)
+            return demand
         hold = self._hold or _Hold(self._position_enu_m.copy(), self._yaw_rad)
         if s is NavState.AUTO_TAKEOFF:
             target_z = self._takeoff_target_z_m if self._takeoff_target_z_m is not None else hold.position_enu_m[2]
