@@ -182,6 +182,11 @@ class MessageScheduler:
             self._next_s[name] = 0.0
         self._earliest_s = 0.0  # no message is due before this
 
+    @property
+    def next_due_s(self) -> float:
+        """No message is due before this simulated time, s (:meth:`due` at an earlier time is empty)."""
+        return self._earliest_s
+
     def known(self, name: str) -> bool:
         return name in self.default_rates_hz
 

@@ -199,6 +199,19 @@ class MocapModel:
         return self._next_index / self.options.rate_hz
 
     @property
+    def next_event_time_s(self) -> float:
+        """Before this simulated time :meth:`step` neither captures nor releases anything, s.
+
+        A loop may skip the ticks before it (and the pose it would build for them). It errs
+        early by 1 ns, so that a tick it lets through may do nothing, but none that would
+        capture or release is skipped.
+        """
+        t = self.next_capture_time_s - _TIME_EPS_S
+        if self._in_flight:
+            t = min(t, self._in_flight[0].t_s + self.options.latency_s - _TIME_EPS_S)
+        return t - 1e-9
+
+    @property
     def in_flight_capture_times_s(self) -> list[float]:
         """Capture times taken but not yet released (latency), s."""
         return [m.t_s for m in self._in_flight]
@@ -312,6 +325,12 @@ class MocapPublisher:
     def next_capture_time_s(self) -> float:
         """When the next capture is due, simulated s."""
         return self.model.next_capture_time_s
+
+    @property
+    def next_event_time_s(self) -> float:
+        """Before this simulated time :meth:`on_tick` publishes nothing and takes no capture, s
+        (:attr:`MocapModel.next_event_time_s`)."""
+        return self.model.next_event_time_s
 
     @property
     def has_subscribers(self) -> bool:

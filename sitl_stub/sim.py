@@ -432,6 +432,8 @@ class VehicleSim:
     def send_telemetry(self, t_s: float) -> None:
         snap = None
         for ls in self.links:
+            if t_s + 1e-6 < ls.scheduler.next_due_s:  # the common case: nothing due on this link
+                continue
             for name in ls.scheduler.due(t_s):
                 if snap is None:
                     snap = self.snapshot(t_s)
@@ -442,8 +444,17 @@ class VehicleSim:
     # control and physics ----------------------------------------------------------------
 
     def publish_mocap(self, t_s: float) -> float | None:
-        """Hand the true pose to the mocap publisher; the newest capture time it published, if any."""
-        if self.mocap is None:
+        """Hand the true pose to the mocap publisher; the newest capture time it published, if any.
+
+        A publisher with ``next_event_time_s`` (:class:`sitl_stub.mocap.MocapPublisher`) is called
+        only from that time on, so the pose (and the state it comes from) is built only for the
+        ticks that capture or publish; a sink without it gets every tick.
+        """
+        mocap = self.mocap
+        if mocap is None:
+            return None
+        next_event_s = getattr(mocap, "next_event_time_s", None)
+        if next_event_s is not None and t_s < next_event_s:
             return None
         s = self.quad.state
         stats = getattr(self.mocap, "stats", None)
@@ -512,6 +523,7 @@ class Simulation:
         self.status_stream = sys.stderr if sys.stderr.isatty() else None
         self._sync_every = max(1, round(1.0 / (sim.mocap_rate_hz * sim.physics_dt_s)))
         self._fds = [ls.link.fileno() for v in vehicles for ls in v.links]
+        self._poll_next_wall_s = -math.inf
         self.resources: list = []  # closed by close() (e.g. the shared Zenoh session)
 
     @property
@@ -533,7 +545,11 @@ class Simulation:
         except (InterruptedError, ValueError):
             pass
 
+    #: wall time between two reads of the MAVLink sockets outside sync points and waits, s
+    POLL_INTERVAL_S = 1e-3
+
     def _poll_all(self, wall_s: float) -> None:
+        self._poll_next_wall_s = wall_s + self.POLL_INTERVAL_S
         for v in self.vehicles:
             v.poll(self.t_s, wall_s)
 
@@ -549,7 +565,11 @@ class Simulation:
             if c is not None:
                 sync.append((v, time_boot_ms(c) - 1))
         now = time.monotonic()
-        self._poll_all(now)
+        if sync or now >= self._poll_next_wall_s:
+            # between sync points nothing waits for a message, so the sockets are read once per
+            # POLL_INTERVAL_S of wall time rather than at every step (a recvfrom that finds nothing
+            # costs microseconds per link); a sync point always reads them, before its wait
+            self._poll_all(now)
         for v in self.vehicles:
             v.send_telemetry(t)
         if self.lockstep and sync:
@@ -560,7 +580,7 @@ class Simulation:
         for v in self.vehicles:
             v.step(dt)
         self.steps += 1
-        self.t_s = float(self.vehicles[0].quad.state.t_s)
+        self.t_s = float(self.vehicles[0].quad.t_s)
         if self.steps % 16 == 0:
             self._status()
 
