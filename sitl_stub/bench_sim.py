@@ -18,7 +18,10 @@ The result dict: ``rtf`` (simulated s per wall s while the client streams),
 ``sim_time_s``, ``wall_s``, ``ticks_answered``, ``missed_deadlines`` (from the
 stub's own count), the loop settings and the final altitude.
 
-Run: ``python -m sitl_stub.bench_sim [--transport zenoh|mavlink] [--duration 10]``.
+:func:`bench` adds the physics alone (:mod:`sitl_stub.bench_physics`) and takes medians;
+:func:`main` is ``offboard bench sim [--json] [--seconds S]``, which prints the table, the
+targets of issue 4 (physics >= 30x, lockstep >= 10x) and RotorPy's figure, and rewrites the
+"Simulator" section of docs/benchmarks.md.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ import os
 import select
 import signal
 import socket
+import statistics
 import subprocess
 import sys
 import threading
@@ -41,7 +45,7 @@ from pymavlink import mavutil  # noqa: E402
 from offboard.config import load_vehicle  # noqa: E402
 from offboard.control.thrust import ThrustModel  # noqa: E402
 
-__all__ = ["run", "main"]
+__all__ = ["run", "bench", "main"]
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -52,6 +56,15 @@ def _free_tcp_port() -> int:
     p = s.getsockname()[1]
     s.close()
     return p
+
+
+def _cpu_s(pid: int) -> float | None:
+    """User + system CPU time of process ``pid`` (all its threads), s; ``None`` off Linux."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return None
 
 
 def run(
@@ -102,7 +115,7 @@ def run(
             raise RuntimeError("no HEARTBEAT from sitl_stub")
         lock = threading.Lock()
         state = {"z0": None, "z": None, "z_prev": None, "t_prev": None, "answered": 0, "t_first": None,
-                 "wall_first": None, "t_last": None, "wall_last": None}  # fmt: skip
+                 "wall_first": None, "t_last": None, "wall_last": None, "mark_cpu": False, "cpu_first": None}  # fmt: skip
 
         def answer(t_s: float, z: float) -> None:
             with lock:
@@ -118,6 +131,9 @@ def run(
                 if state["t_first"] is None:
                     state["t_first"], state["wall_first"] = t_s, now
                 state["t_last"], state["wall_last"] = t_s, now
+                if state["cpu_first"] is None and state["mark_cpu"]:
+                    state["cpu_first"] = (_cpu_s(proc.pid), time.process_time())
+                    state["mark_cpu"] = False
                 state["answered"] += 1
                 conn.mav.set_attitude_target_send(
                     int(round(t_s * 1000)), 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, c
@@ -162,10 +178,12 @@ def run(
                 started = True
                 with lock:
                     state["t_first"], state["wall_first"] = state["t_last"], state["wall_last"]
+                    state["mark_cpu"] = True  # the next answer starts the CPU-time window
             if started and t_last is not None and t_last - state["t_first"] >= duration_s:
                 break
         else:
             raise RuntimeError("bench timed out")
+        stub_cpu_end, client_cpu_end = _cpu_s(proc.pid), time.process_time()
         with lock:
             sim_time = state["t_last"] - state["t_first"]
             wall = state["wall_last"] - state["wall_first"]
@@ -176,8 +194,15 @@ def run(
                 "wall_s": wall,
                 "rtf": sim_time / wall if wall > 0 else float("inf"),
                 "ticks_answered": state["answered"],
+                "stub_cpu_s": None,
+                "client_cpu_s": None,
                 "final_altitude_m": None if state["z"] is None else state["z"] - (state["z0"] or 0.0),
             }
+            if state["cpu_first"] is not None:
+                stub_cpu0, client_cpu0 = state["cpu_first"]
+                if stub_cpu0 is not None and stub_cpu_end is not None:
+                    result["stub_cpu_s"] = stub_cpu_end - stub_cpu0
+                result["client_cpu_s"] = client_cpu_end - client_cpu0
         # stop the stub while still answering, so its end is no missed deadline
         proc.send_signal(signal.SIGTERM)
         stop_by = time.monotonic() + 10.0
@@ -204,13 +229,152 @@ def run(
     return result
 
 
+#: RotorPy's simulator as measured by the issue author (issue 4): 700 us per 2 ms step
+ROTORPY_US_PER_STEP = 700.0
+ROTORPY_STEP_S = 0.002
+TARGET_PHYSICS_RTF = 30.0
+TARGET_LOCKSTEP_RTF = 10.0
+
+
+def _median(values: list[float | None]) -> float | None:
+    values = [v for v in values if v is not None]
+    return statistics.median(values) if values else None
+
+
+def bench(seconds_sim: float = 5.0, runs: int = 3, transport: str = "zenoh") -> dict:
+    """(a) the physics alone at 1 kHz (:func:`sitl_stub.bench_physics.run`, one repeat per run)
+    and (b) the lockstep loop with the hover client (:func:`run`), each ``runs`` times; medians.
+
+    Returns a dict with ``physics`` and ``lockstep`` rows (``us_per_step``, ``rtf``,
+    ``cpu_us_per_step``, ``cpu_rtf``: wall clock and process CPU time) and the raw runs.
+    """
+    from sitl_stub import bench_physics  # noqa: PLC0415
+
+    phys_runs = [bench_physics.run(seconds_sim, repeats=1) for _ in range(runs)]
+    step_s = phys_runs[0]["step_s"]
+    rows = {}
+    for key, prefix in (("physics", ""), ("physics_ideal", "ideal_")):
+        us = _median([r[f"{prefix}us_per_step"] for r in phys_runs])
+        cpu_us = _median([r[f"cpu_{prefix}us_per_step"] for r in phys_runs])
+        rows[key] = {
+            "us_per_step": us, "rtf": step_s / (us * 1e-6),
+            "cpu_us_per_step": cpu_us, "cpu_rtf": step_s / (cpu_us * 1e-6),
+        }  # fmt: skip
+    loop_runs = [run(seconds_sim, transport) for _ in range(runs)]
+    dt = loop_runs[0].get("physics_dt_s") or 0.001
+    steps = [r["sim_time_s"] / dt for r in loop_runs]
+    rows["lockstep"] = {
+        "us_per_step": _median([r["wall_s"] / n * 1e6 for r, n in zip(loop_runs, steps)]),
+        "rtf": _median([r["rtf"] for r in loop_runs]),
+        "cpu_us_per_step": _median(
+            [r["stub_cpu_s"] / n * 1e6 if r.get("stub_cpu_s") else None for r, n in zip(loop_runs, steps)]
+        ),
+        "cpu_rtf": _median([r["sim_time_s"] / r["stub_cpu_s"] if r.get("stub_cpu_s") else None for r in loop_runs]),
+        "client_cpu_us_per_step": _median(
+            [r["client_cpu_s"] / n * 1e6 if r.get("client_cpu_s") else None for r, n in zip(loop_runs, steps)]
+        ),
+        "missed_deadlines": sum(r.get("missed_deadlines") or 0 for r in loop_runs),
+    }
+    return {
+        "seconds_sim": seconds_sim,
+        "runs": runs,
+        "transport": transport,
+        "physics_step_s": step_s,
+        "lockstep_physics_dt_s": dt,
+        "rows": rows,
+        "targets": {"physics_rtf": TARGET_PHYSICS_RTF, "lockstep_rtf": TARGET_LOCKSTEP_RTF},
+        "rotorpy": {"us_per_step": ROTORPY_US_PER_STEP, "step_s": ROTORPY_STEP_S,
+                    "rtf": ROTORPY_STEP_S / (ROTORPY_US_PER_STEP * 1e-6)},  # fmt: skip
+        "physics_runs": phys_runs,
+        "lockstep_runs": loop_runs,
+    }
+
+
+def _fmt(x: float | None, digits: str = ".1f") -> str:
+    return "n/a" if x is None else format(x, digits)
+
+
+def _table(result: dict) -> str:
+    r = result["rows"]
+    rp = result["rotorpy"]
+    dt_ms = result["lockstep_physics_dt_s"] * 1e3
+    lines = [
+        "| run | us per step (wall) | RTF (wall) | us per step (CPU) | RTF (CPU) | target RTF |",
+        "| --- | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    names = {
+        "physics": ("physics alone, 1 kHz, default options", f">= {result['targets']['physics_rtf']:g}x"),
+        "physics_ideal": ("physics alone, 1 kHz, ideal model", ""),
+        "lockstep": (f"lockstep loop, {dt_ms:g} ms steps, hover client ({result['transport']})",
+                     f">= {result['targets']['lockstep_rtf']:g}x"),
+    }  # fmt: skip
+    for key, (label, target) in names.items():
+        row = r[key]
+        lines.append(
+            f"| {label} | {_fmt(row['us_per_step'])} | {_fmt(row['rtf'])}x | {_fmt(row['cpu_us_per_step'])} "
+            f"| {_fmt(row['cpu_rtf'])}x | {target} |"
+        )
+    lines.append(
+        f"| RotorPy simulator (issue author's figure) | {rp['us_per_step']:g} per {rp['step_s'] * 1e3:g} ms step "
+        f"| {rp['rtf']:.1f}x | | | |"
+    )
+    return "\n".join(lines)
+
+
+def _docs_body(result: dict) -> str:
+    lk = result["rows"]["lockstep"]
+    m = result["machine"]
+    return f"""Written by `offboard bench sim` (`sitl_stub/bench_sim.py`): the physics alone
+(`sitl_stub/bench_physics.py`: the Hummingbird near 1.5 m, rotor commands changing every step) and the
+lockstep loop (`python -m sitl_stub --lockstep` in a subprocess, answered by a trivial hover client in
+the benchmark's process: level attitude, hover thrust plus a PD on altitude, one SET_ATTITUDE_TARGET
+per mocap pose over Zenoh). Real-time factor = simulated s per s; wall clock, and process CPU time
+(the physics: this process; the lockstep loop: the stub process, all its threads). Medians of
+{result['runs']} runs of {result['seconds_sim']:g} simulated s.
+
+{_table(result)}
+
+The lockstep row's wall time includes the client's round trip at every sync point (mocap at 200 Hz);
+the hover client used {_fmt(lk['client_cpu_us_per_step'])} us of CPU per physics step;
+missed deadlines: {lk['missed_deadlines']}.
+
+Machine: {m['cpu']}, {m['cores']} cores (not pinned: the stub and the client need a core each),
+{m['os']}, Python {m['python']}, numpy {m['numpy']}; {m['date']}; 1-minute load average
+{result['load_average_1min']} when the run started and {result['load_average_1min_end']} at its end
+(other work on the machine inflates every row, the wall-clock ones most)."""
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m sitl_stub.bench_sim", description=__doc__.splitlines()[0])
-    ap.add_argument("--duration", type=float, default=10.0, help="simulated seconds of hover, s")
-    ap.add_argument("--transport", choices=("zenoh", "mavlink"), default="zenoh")
-    ap.add_argument("--vehicle", default="hummingbird")
+    """``offboard bench sim [--json] [--seconds S] [--runs N] [--transport zenoh|mavlink] [--no-docs]``."""
+    ap = argparse.ArgumentParser(prog="offboard bench sim", description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    ap.add_argument("--seconds", type=float, default=5.0, help="simulated seconds per run, s (default 5)")
+    ap.add_argument("--runs", type=int, default=3, help="runs of each benchmark; medians reported (default 3)")
+    ap.add_argument("--transport", choices=("zenoh", "mavlink"), default="zenoh",
+                    help="lockstep ticks: mocap poses over Zenoh (default) or ATTITUDE_QUATERNION (--no-mocap)")
+    ap.add_argument("--no-docs", action="store_true", help="do not rewrite the Simulator section of docs/benchmarks.md")
     a = ap.parse_args(argv)
-    print(json.dumps(run(a.duration, a.transport, a.vehicle), indent=2))
+    if not a.seconds > 0:
+        ap.error("--seconds must be > 0")
+    if a.runs < 1:
+        ap.error("--runs must be >= 1")
+    from offboard.bench.harness import machine, update_docs_section  # noqa: PLC0415
+
+    load_before = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    result = bench(a.seconds, a.runs, a.transport)
+    result["load_average_1min"] = round(load_before, 2)
+    result["load_average_1min_end"] = round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else float("nan")
+    result["machine"] = machine()
+    if not a.no_docs:
+        result["docs"] = str(update_docs_section("Simulator", _docs_body(result)))
+    if a.json:
+        print(json.dumps(result, indent=2))
+    else:
+        print(_table(result))
+        print(f"\nload average {result['load_average_1min']} -> {result['load_average_1min_end']}; "
+              + ", ".join(f"{k} {v}" for k, v in result["machine"].items()))  # fmt: skip
+        if "docs" in result:
+            print(f"wrote the Simulator section of {result['docs']}")
     return 0
 
 
