@@ -15,8 +15,10 @@ Flight-stack details the paper leaves out:
   maximum tilt (direction kept), and eq. (44) is divided by the commanded
   ``b3 . a3 = cos(roll) cos(pitch)`` so a tilted vehicle keeps its height
   (PX4 does the same projection); then ``eps <= u1 <= max`` (§VI).
-* Anti-windup: conditional integration (an axis whose output is saturated in the
-  direction of its error does not integrate) and a bound on each integral term.
+* Anti-windup: conditional integration and a bound on each integral term. The x
+  and y integrals stop, both, while the tilt limit acts (whatever the direction of
+  the errors); the z integral stops while thrust saturates in the direction of the
+  z error (at ``max`` with the vehicle too low, at ``eps`` with it too high).
 * Angles across +-pi (the branch-cut remark of §IV-D): roll and yaw errors are
   wrapped into [-pi, pi), so a reference at 179 deg and a vehicle at -179 deg
   differ by 2 deg, not 358.

@@ -75,13 +75,29 @@ def test_integral_removes_the_sag_without_the_estimator():
 
 
 def test_anti_windup_freezes_the_integral_while_tilt_saturates():
-    """GIVEN a 50 m horizontal error (tilt limited) WHEN updated for 5 s THEN the x integral stays 0 and z integral bounded."""
+    """GIVEN a 50 m horizontal error (tilt limited) WHEN updated for 5 s THEN the x integral stays 0."""
     v, g = vehicle_and_gains("hummingbird")
     c = PIDController(v, g)
     ref = FlatOutput.hover(np.array([50.0, 0.0, 1.0]))
     for k in range(500):
         c.update(0.01 * k, hover_state([0.0, 0.0, 1.0]), ref)
     assert c.integral_m_s[0] == 0.0
+
+
+def test_both_horizontal_integrals_freeze_while_tilt_limited_and_resume_after():
+    """GIVEN a diagonal 50 m error (tilt limited) WHEN updated for 1 s THEN the x and y integrals stay 0; GIVEN then a
+    5 cm error (no tilt limit) WHEN updated 51 times, 10 ms apart THEN each integral is 0.51 s times its error (each
+    update integrates the error it sees over the interval since the previous time stamp)."""
+    v, g = vehicle_and_gains("hummingbird")
+    c = PIDController(v, g)
+    far = FlatOutput.hover(np.array([50.0, -30.0, 1.0]))
+    for k in range(101):
+        c.update(0.01 * k, hover_state([0.0, 0.0, 1.0]), far)
+    assert c.integral_m_s[:2] == (0.0, 0.0)
+    near = FlatOutput.hover(np.array([0.05, -0.03, 1.0]))
+    for k in range(101, 152):
+        c.update(0.01 * k, hover_state([0.0, 0.0, 1.0]), near)
+    np.testing.assert_allclose(c.integral_m_s[:2], (0.05 * 0.51, -0.03 * 0.51), rtol=1e-9)
 
 
 def test_integral_is_bounded_by_its_limit():
