@@ -56,13 +56,13 @@ from offboard.config import ConfigError, VehicleParams, load_vehicle
 from offboard.planner.euler_lagrange import _POW2, hermite_cost_matrix, hermite_matrix_inverse, segment_costs
 from offboard.planner.polynomial import basis_row
 from offboard.planner.qp import QPError, null_space_form, solve_equality_qp
-from offboard.planner.spec import PlanError, PlanningProblem
+from offboard.planner.spec import InfeasibleError, PlanError, PlanningProblem
 from offboard.planner.trajectory import Trajectory
 
 __all__ = ["solve_osqp", "LimitViolation", "THRUST_FACET_NORMALS", "THRUST_FACET_COS", "vehicle_of"]
 
-_LOOSE_EPS = 1e-3
-_TIGHT_EPS = 1e-9
+_LOOSE_EPS, _LOOSE_MAX_ITER = 1e-3, 4000
+_TIGHT_EPS, _TIGHT_MAX_ITER = 1e-9, 50000
 
 
 def _facet_normals() -> tuple[np.ndarray, float]:
@@ -217,7 +217,7 @@ def solve_osqp(problem: PlanningProblem) -> Trajectory:
         else:
             bounds = [_coupled_constraints(red, lim, vehicle)[1:]]
         if any(np.any(lower > 1e-9) or np.any(upper < -1e-9) for lower, upper in bounds):
-            raise PlanError(
+            raise InfeasibleError(
                 "limits: infeasible: the waypoints fix the trajectory completely and it breaks the limits "
                 f"({_describe_limits(problem)}); loosen them or lengthen the segment times"
             )
@@ -272,40 +272,45 @@ def _axis_constraints(red: _Reduced, lim, a: int, _unused) -> tuple[sp.csr_matri
     return sp.vstack(blocks, format="csr"), np.concatenate(lo), np.concatenate(hi), names
 
 
-def _infeasible(problem: PlanningProblem) -> PlanError:
-    return PlanError(
+def _infeasible(problem: PlanningProblem) -> InfeasibleError:
+    return InfeasibleError(
         "limits: infeasible: no trajectory through these waypoints at these times meets the limits "
         f"({_describe_limits(problem)}); loosen them or lengthen the segment times"
     )
 
 
 def _run(solver: osqp.OSQP, problem: PlanningProblem, P, q, A, lower, upper, w0) -> tuple[np.ndarray, int]:
-    """Solve the set-up problem from w0; refine on the active set; tighten if uncertified."""
+    """Solve the set-up problem from w0 and finish on its active set (module docstring, 3).
+
+    A loose, short OSQP run usually identifies the active set, and the exact
+    refinement certifies the optimum; OSQP's own status does not matter then (on
+    thin feasible sets ADMM may creep for thousands of iterations while its
+    iterate already has the right active set). Otherwise a tight, long run follows.
+    """
     solver.warm_start(x=w0)
     iterations = 0
-    for eps in (_LOOSE_EPS, _TIGHT_EPS):
-        if eps != _LOOSE_EPS:
-            solver.update_settings(eps_abs=eps, eps_rel=eps)
+    passes = ((_LOOSE_EPS, _LOOSE_MAX_ITER), (_TIGHT_EPS, _TIGHT_MAX_ITER))
+    for eps, max_iter in passes:
+        solver.update_settings(eps_abs=eps, eps_rel=eps, max_iter=max_iter)
         res = solver.solve(raise_error=False)
         iterations += int(res.info.iter)
         status = res.info.status_val
         if status in (osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE, osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE):
             raise _infeasible(problem)
-        if status not in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE):
-            raise PlanError(f"limits: OSQP did not converge ({res.info.status})")
-        w, certified = _refine(P, q, A, lower, upper, res.x, res.y)
-        if certified:
-            break
-    if eps != _LOOSE_EPS:
-        solver.update_settings(eps_abs=_LOOSE_EPS, eps_rel=_LOOSE_EPS)
-    return w, iterations
+        if np.all(np.isfinite(res.x)):
+            w, certified = _refine(P, q, A, lower, upper, res.x, res.y)
+            if certified:
+                return w, iterations
+    if status not in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE):
+        raise PlanError(f"limits: OSQP did not converge ({res.info.status})")
+    return res.x, iterations
 
 
 def _setup(P: np.ndarray, q: np.ndarray, A: sp.csr_matrix, lower: np.ndarray, upper: np.ndarray) -> osqp.OSQP:
     solver = osqp.OSQP()
     solver.setup(
         sp.csc_matrix(np.triu(P)), q, sp.csc_matrix(A), lower, upper,
-        verbose=False, eps_abs=_LOOSE_EPS, eps_rel=_LOOSE_EPS, polishing=False, max_iter=50000,
+        verbose=False, eps_abs=_LOOSE_EPS, eps_rel=_LOOSE_EPS, polishing=False, max_iter=_LOOSE_MAX_ITER,
     )
     return solver
 

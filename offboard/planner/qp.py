@@ -73,6 +73,8 @@ class EqualityQP:
         d: (n_constraints, m) right-hand sides, one column per axis.
         weights: (n (degree + 1),) diagonal of G in the unknowns x.
         rows_info: one (kind, node, order) per row, for messages.
+        scales: (n (degree + 1),) the unknowns' size in physical units (T^k, T^r), by
+            which the null-space solve scales them.
     """
 
     def __init__(self, degree, r, durations_s, C, d, weights, rows_info):
@@ -80,6 +82,11 @@ class EqualityQP:
         self.durations_s = durations_s
         self.C, self.d, self.weights = C, d, weights
         self.rows_info = rows_info
+        # Unknowns in physical units: a_k ~ T^k y^(k)/k!, b_j ~ T^r y^(r); dividing by
+        # those powers of T makes segments of very different durations comparable.
+        nv = degree + 1
+        powers = np.concatenate([np.arange(r, dtype=float), np.full(nv - r, float(r))])
+        self.scales = (durations_s[:, None] ** powers[None, :]).ravel()
 
     @property
     def n_vars(self) -> int:
@@ -151,19 +158,28 @@ def build_equality_qp(
 def null_space_form(problem: EqualityQP) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every solution of ``C x = d`` as ``x = x_p + Z w``, and the reduced Hessian.
 
+    The factorization runs on the unknowns scaled to physical units
+    (``x = S x~``, ``S = diag(problem.scales)``): on a 0.05 s segment between 4 s
+    ones the raw unknowns differ by orders of magnitude in size and in weight
+    (T^-7), and an orthonormal null-space basis of the raw C would mix them.
+
     Returns:
-        x_p: (n_vars, m) particular solutions (minimum norm), one per axis.
-        Z: (n_vars, n_vars - n_constraints) orthonormal basis of ker C.
+        x_p: (n_vars, m) particular solutions, one per axis.
+        Z: (n_vars, n_vars - n_constraints) basis of ker C (orthonormal in the scaled unknowns).
         Hr: ``Z^T G Z``, positive definite when the problem is well-posed.
 
     Raises:
         QPError: more constraints than unknowns, or linearly dependent ones.
     """
-    C, d, wdiag = problem.C, problem.d, problem.weights
+    C, d, wdiag, S = problem.C, problem.d, problem.weights, problem.scales
     n_c, n_x = C.shape
     if n_c > n_x:
         raise QPError(f"{n_c} constraints for {n_x} unknowns: over-constrained; lower the pins or raise the order")
-    Q, R = scipy.linalg.qr(C.T, mode="full")
+    Cs = C * S[None, :]
+    # Rows scaled to unit norm too (a pin row and a continuity row of a short segment differ).
+    row_norm = np.linalg.norm(Cs, axis=1)
+    Cs /= row_norm[:, None]
+    Q, R = scipy.linalg.qr(Cs.T, mode="full")
     diag = np.abs(np.diag(R[:n_c, :n_c]))
     if diag.size and diag.min() < 1e-10 * max(diag.max(), 1.0):
         bad = problem.rows_info[int(np.argmin(diag))]
@@ -171,14 +187,15 @@ def null_space_form(problem: EqualityQP) -> tuple[np.ndarray, np.ndarray, np.nda
             f"constraints are linearly dependent at node {bad[1]} ({bad[0]} of derivative {bad[2]}): "
             "a segment is pinned more times than its order allows"
         )
-    Y, Z = Q[:, :n_c], Q[:, n_c:]
-    x_p = Y @ scipy.linalg.solve_triangular(R[:n_c, :n_c], d, trans="T")
+    Y, Zs = Q[:, :n_c], Q[:, n_c:]
+    x_p = S[:, None] * (Y @ scipy.linalg.solve_triangular(R[:n_c, :n_c], d / row_norm[:, None], trans="T"))
+    Z = S[:, None] * Zs
     Hr = (Z.T * wdiag[None, :]) @ Z
     return x_p, Z, Hr
 
 
 def solve_equality_qp(problem: EqualityQP) -> tuple[np.ndarray, np.ndarray]:
-    """Solve eq. (34-37) by the null-space method.
+    """Solve eq. (34-37) by the null-space method, with one step of iterative refinement.
 
     Returns:
         x: (n_vars, m) optimal unknowns, one column per axis.
@@ -189,11 +206,13 @@ def solve_equality_qp(problem: EqualityQP) -> tuple[np.ndarray, np.ndarray]:
             is not positive definite on the constraint set (not well-posed).
     """
     x_p, Z, Hr = null_space_form(problem)
-    g = (Z.T * problem.weights[None, :]) @ x_p
+    W = problem.weights[:, None]
     try:
         cf = scipy.linalg.cho_factor(Hr)
     except np.linalg.LinAlgError:
         raise QPError("the cost is not positive definite on the constraints: too few boundary conditions") from None
-    x = x_p - Z @ scipy.linalg.cho_solve(cf, g)
+    x = x_p - Z @ scipy.linalg.cho_solve(cf, Z.T @ (W * x_p))
+    # Refinement: the optimality residual Z^T G x should be 0; remove what rounding left.
+    x -= Z @ scipy.linalg.cho_solve(cf, Z.T @ (W * x))
     cost = np.einsum("im,i,im->m", x, problem.weights, x)
     return x, cost

@@ -39,7 +39,7 @@ import numpy as np
 from offboard.frames import wrap_angle
 from offboard.planner.trajectory import Vertex
 
-__all__ = ["PlanError", "Limits", "TimeAllocation", "PlanningProblem", "parse_spec", "POSITION_KEYS"]
+__all__ = ["PlanError", "InfeasibleError", "Limits", "TimeAllocation", "PlanningProblem", "parse_spec", "POSITION_KEYS"]
 
 POSITION_KEYS = ("position", "velocity", "acceleration", "jerk", "snap")
 _YAW_KEYS = ("yaw", "yaw_rate")
@@ -49,6 +49,10 @@ _TOP_KEYS = {"waypoints", "order", "yaw_order", "limits", "vehicle", "time_alloc
 
 class PlanError(ValueError):
     """A spec is malformed, not well-posed, or infeasible; the message names the field."""
+
+
+class InfeasibleError(PlanError):
+    """The limits cannot be met at the spec's times (more time may help)."""
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,7 @@ import scipy.optimize
 
 from offboard.config import VehicleParams
 from offboard.planner.euler_lagrange import hermite_cost_gradient, segment_costs, solve_hermite
-from offboard.planner.spec import PlanError, PlanningProblem
+from offboard.planner.spec import InfeasibleError, PlanError, PlanningProblem
 from offboard.planner.trajectory import Trajectory
 
 __all__ = ["allocate_times", "cost_and_gradient", "shortest_feasible_duration", "DurationSearch"]
@@ -144,7 +144,10 @@ def shortest_feasible_duration(
         nonlocal evaluations
         evaluations += 1
         scaled = problem.with_times(t0 + np.concatenate([[0.0], np.cumsum(durations * scale)]))
-        traj = solve(scaled, method)
+        try:
+            traj = solve(scaled, method)
+        except InfeasibleError:  # the method's own limits (OSQP) cannot be met in this time
+            return None
         return traj if _is_feasible(traj, vehicle, samples_per_segment) else None
 
     hi, best = 1.0, attempt(1.0)

@@ -835,6 +835,53 @@ def test_reported_yaw_cost_is_the_yaw_acceleration_integral(method, order):
     assert traj.yaw_cost == pytest.approx(exact, rel=1e-9)
 
 
+def test_osqp_solves_a_thin_but_feasible_velocity_bounded_problem():
+    """GIVEN a vertical up-down tour at order 7 (z: 1 -> 0 -> 1 -> 0 m at t = 0, 1.906, 4.844,
+    7.781 s, rest at the ends) with |v_z| <= 0.74777 m/s at the 12 samples per segment, which
+    an LP solved here (scipy HiGHS, same constraints in monomials of tau) finds feasible,
+    though only just (0.9 of that bound is infeasible)
+    WHEN planned by OSQP
+    THEN it returns a trajectory meeting the bound at the samples (not "did not converge").
+    """
+    from scipy.optimize import linprog
+
+    rest = _rest()
+    spec = {
+        "waypoints": [
+            {"t": 0.0, "position": [0.0, 0.0, 1.0], **rest},
+            {"t": 1.90625, "position": [0.0, 0.0, 0.0]},
+            {"t": 4.84375, "position": [0.0, 0.0, 1.0]},
+            {"t": 7.78125, "position": [0.0, 0.0, 0.0], **rest},
+        ],
+        "order": 7,
+    }
+    bound = 0.7477748102133515  # 0.75 of the unconstrained optimum's largest sampled |v_z|
+    T = np.diff([w["t"] for w in spec["waypoints"]])
+    n, nv = T.size, 8
+    fact = lambda j, k: math.factorial(j) / math.factorial(j - k)
+
+    def row(seg, k, tau):
+        r = np.zeros(n * nv)
+        for j in range(k, nv):
+            r[seg * nv + j] = fact(j, k) * tau ** (j - k) / T[seg] ** k
+        return r
+
+    pins = {(i, k): float(v[2]) for i, k, v in pinned(spec)}
+    A = [row(s, k, tau) for (i, k) in pins for s, tau in ((i - 1, 1.0), (i, 0.0)) if 0 <= s < n]
+    b = [pins[(i, k)] for (i, k) in pins for s, tau in ((i - 1, 1.0), (i, 0.0)) if 0 <= s < n]
+    for i in range(1, n):
+        for k in range(4):
+            if (i, k) not in pins:
+                A.append(row(i - 1, k, 1.0) - row(i, k, 0.0))
+                b.append(0.0)
+    G = [sign * row(i, 1, tau) for i in range(n) for tau in np.linspace(0, 1, 12) for sign in (1.0, -1.0)]
+    lp = linprog(np.zeros(n * nv), A_ub=np.array(G), b_ub=np.full(len(G), bound), A_eq=np.array(A), b_eq=np.array(b),
+                 bounds=[(None, None)] * (n * nv), method="highs")
+    assert lp.status == 0  # feasible
+    traj = plan(dict(spec, limits={"velocity_m_s": [5.0, 5.0, bound]}), "osqp")
+    assert np.max(np.abs(traj.position_derivative(_sample_times(traj), 1)[:, 2])) <= bound + 1e-6
+
+
 @pytest.mark.parametrize(
     "problem,limits,k,axis,bound,upper",
     [
@@ -931,11 +978,8 @@ def _exact_min_snap(spec: dict) -> tuple[np.ndarray, list]:
     return np.array([float(t) for t in times]), coeffs
 
 
-@pytest.mark.parametrize(
-    "method,order,short_s",
-    [(m, o, d) for d in (0.1, 0.05) for m, o in METHOD_ORDERS
-     if not (d == 0.05 and (m, o) in (("qp", 7), ("qp", 9), ("qp", 13), ("osqp", 9), ("osqp", 13)))],
-)
+@pytest.mark.parametrize("short_s", [0.1, 0.05])
+@pytest.mark.parametrize("method,order", METHOD_ORDERS)
 def test_a_short_segment_between_long_ones_is_still_exact(method, order, short_s):
     """GIVEN 4 s, `short_s` and 4 s segments (down to time allocation's default min_segment_s,
     0.05 s: a duration ratio of 80) through waypoints at 0.5 m/s, rest at both ends

@@ -379,6 +379,23 @@ def test_mission_specs_are_plain_specs_with_thrust_limits():
         assert np.max(np.abs(plan(p, method).position_derivative(t, 0) - ref.position_derivative(t, 0))) <= 1e-6
 
 
+def test_osqp_perch_that_is_infeasible_as_asked_is_slowed_down_not_refused():
+    """GIVEN a perch from z = 2 m while climbing at 1 m/s to a perch at z = 0 in 1 s, which
+    the vehicle cannot fly as asked (Euler-Lagrange and the QP get stretched to ~1.62 s)
+    WHEN plan_mission plans it with OSQP (limits.thrust from the spec)
+    THEN it is slowed down like the other methods (plan_mission: "if it breaks a vehicle
+    limit the times are stretched"), not refused with PlanError: the result lasts at least
+    1 s, lands as commanded and keeps u1 in [eps, max] and the tilt within its limit.
+    """
+    start = state(0.0, [0.0, 0.0, 2.0], velocity=[0.0, 0.0, 1.0])
+    spec = perch(start, np.array([0.0, 0.0, 0.0]), duration_s=1.0, descent_speed_m_s=0.0)
+    assert plan_mission(spec, "euler-lagrange", VEHICLE).duration_s > 1.5
+    traj = plan_mission(spec, "osqp", VEHICLE)
+    assert traj.duration_s >= 1.0
+    assert_state(traj, traj.end_time_s, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0, 0, 0], [0, 0, 0])
+    assert_flyable(traj)
+
+
 _small = st.floats(-1.0, 1.0, allow_nan=False, allow_infinity=False)
 _vec = st.tuples(_small, _small, _small)
 
