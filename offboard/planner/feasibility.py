@@ -512,11 +512,11 @@ def _locate_violations(
     t_s = np.broadcast_to(np.asarray(t_s, dtype=float), (n,))
     violations: list[Violation] = []
 
+    # A NaN value is reported against the upper bound, as Violation.above reads it.
     thrust = mass_kg * out[_OUT_N]
-    low = ~(thrust >= limits.thrust_min_n)  # NaN counts as low
-    i = _first_index(low | (thrust > limits.thrust_max_n))
+    i = _first_index(~((thrust >= limits.thrust_min_n) & (thrust <= limits.thrust_max_n)))  # NaN is bad
     if i is not None:
-        limit = limits.thrust_min_n if low[i] else limits.thrust_max_n
+        limit = limits.thrust_min_n if thrust[i] < limits.thrust_min_n else limits.thrust_max_n
         violations.append(Violation(float(t_s[i]), "thrust", float(thrust[i]), limit, "N"))
 
     cos_tilt = -out[_OUT_NEG_COS_TILT]
@@ -538,6 +538,6 @@ def _locate_violations(
     if i is not None:
         rotor = int(np.argmax(bad_rotor[:, i]))
         value = float(w_sq[rotor, i])
-        limit = limits.rotor_speed_max_rad_s if value > w_max_sq else limits.rotor_speed_min_rad_s
+        limit = limits.rotor_speed_min_rad_s if value < w_min_sq else limits.rotor_speed_max_rad_s
         violations.append(Violation(float(t_s[i]), "rotor speed", _signed_sqrt(value), limit, "rad/s", rotor))
     return tuple(violations)

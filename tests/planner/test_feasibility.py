@@ -321,6 +321,22 @@ def test_non_finite_samples_are_violations_not_exceptions():
     assert all(v.t_s == t[4] for v in report.violations)
 
 
+def test_a_nan_value_is_reported_against_the_upper_bound():
+    """GIVEN a NaN in the acceleration at one sample WHEN checked THEN every violation that is NaN there names the
+    upper bound of its quantity, so its message reads "nan ... > max" (as Violation.above says), never "> min"."""
+    t = np.linspace(0.0, 1.0, 11)
+    acc = np.zeros((11, 3))
+    acc[4, 0] = math.nan
+    report = check_feasibility(flat_from(t, acc), HB)
+    upper = {"thrust": HB.thrust_max_n, "tilt": HB.max_tilt_rad, "body rate": HB.max_body_rate_rad_s,
+             "rotor speed": HB.rotor_speed_max_rad_s}  # fmt: skip
+    nan_violations = [v for v in report.violations if math.isnan(v.value)]
+    assert {v.quantity for v in nan_violations} >= {"thrust", "rotor speed"}
+    for v in nan_violations:
+        assert v.above and v.limit == upper[v.quantity], v
+        assert f"nan {v.unit} > " in str(v)
+
+
 def test_thrust_along_c2_does_not_raise():
     """GIVEN yaw 0 and r'' + g a3 along +a2 (b3 parallel to c2, singular in eq. 11) WHEN checked
     THEN no exception; the 90 deg tilt is reported."""
