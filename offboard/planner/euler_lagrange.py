@@ -98,6 +98,17 @@ class HermiteStructure:
         # Segment i's endpoint unknowns [node i derivs, node i+1 derivs] as one gather.
         self.endpoints = np.arange(n)[:, None] * r + a[None, :]
         self.exponent_sw = _POW2[r] + 0.5 - r
+        self._bound: tuple | None = None
+
+    def bind(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(-pinned values (n_fixed, m), node template with them filled in), memoized
+        for the last ``values`` array seen (a problem's pins do not change)."""
+        if self._bound is None or self._bound[0] is not values:
+            x = values.reshape(-1, values.shape[2])
+            template = np.zeros_like(x)
+            template[self.fixed] = x[self.fixed]
+            self._bound = (values, -x[self.fixed], template)
+        return self._bound[1], self._bound[2]
 
 
 def solve_hermite(
@@ -126,31 +137,26 @@ def solve_hermite(
 def _solve(durations_s: np.ndarray, values: np.ndarray, st: HermiteStructure) -> tuple[np.ndarray, np.ndarray]:
     """(coefficients (n, 2r, m), nodes (n + 1, r, m)); the hot path of the closed form."""
     r = st.r
-    m = values.shape[2]
-    x = values.reshape(-1, m)
     T = durations_s[:, None]
     if st.n_free == 0:
-        full = x
+        full = values.reshape(-1, values.shape[2])
     else:
+        neg_fixed, template = st.bind(values)
         # Segment cost T^(1-2r) (s d)^T H0 (s d) = (s~ d)^T H0 (s~ d), s~_k = T^(k + 1/2 - r).
         sw = T ** st.exponent_sw
         M = (hermite_cost_matrix(r) * (sw[:, :, None] * sw[:, None, :])).ravel()
         K_ff = np.bincount(st.idx_ff, M[st.sel_ff], st.size_ff).reshape(st.n_free, st.n_free)
         K_fp = np.bincount(st.idx_fp, M[st.sel_fp], st.size_fp).reshape(st.n_free, st.n_fixed)
-        x_fixed = x[st.fixed]
         # K_ff is symmetric positive definite (well-posed problem): Cholesky, LAPACK dposv,
         # after a symmetric diagonal scaling to unit diagonal: with short and long segments
         # mixed, entries span T^-7 (and derivative orders T^k), and unscaled the solve
-        # would lose digits the time-allocation gradient needs (envelope theorem).
+        # would lose digits.
         d = 1.0 / np.sqrt(K_ff.diagonal())
-        rhs = (K_fp @ -x_fixed) * d[:, None]
-        _, y, info = _dposv(K_ff * d[:, None] * d[None, :], rhs, overwrite_a=True, overwrite_b=True)
+        _, y, info = _dposv(K_ff * np.outer(d, d), (K_fp @ neg_fixed) * d[:, None], overwrite_a=True, overwrite_b=True)
         if info != 0:
             raise np.linalg.LinAlgError("K_ff is not positive definite: the pins leave the optimum undetermined")
-        x_free = y * d[:, None]
-        full = np.empty_like(x)
-        full[st.fixed] = x_fixed
-        full[st.free] = x_free
+        full = template.copy()
+        full[st.free] = y * d[:, None]
     e = full[st.endpoints] * (T ** _POW2[r])[:, :, None]
     return hermite_matrix_inverse(r) @ e, full.reshape(values.shape)
 
