@@ -11,6 +11,15 @@ fraction with its ``THR_MDL_FAC`` parameter (``src/lib/mixer_module/motor_params
 (thrust at ``c = 1``) or, equivalently, by the command that hovers the vehicle
 (PX4's ``MPC_THR_HOVER``): ``thrust_max_n = m g / f(c_hover)``.
 
+What a real PX4 does with it: THR_MDL_FAC describes the *motors* (signal ->
+thrust), and PX4 inverts it in its output driver (``FunctionMotors::updateValues``),
+after control allocation. The collective thrust of SET_ATTITUDE_TARGET is therefore
+relative *thrust*: on a PX4 whose THR_MDL_FAC matches its motors the command is
+linear in newtons, i.e. ``thr_mdl_fac = 0`` here. A nonzero ``thr_mdl_fac`` models
+an autopilot that leaves the motor curve uncompensated (PX4 with THR_MDL_FAC = 0
+on motors of that curvature), which is what ``sitl_stub`` simulates with this
+same model.
+
 **Hover-thrust estimator (§VIII-D).** A grasped payload changes the mass, and a
 position law whose feed-forward uses the old ``m g`` sags by ``dm g / k_p``. The
 estimator is a scalar Kalman filter on ``theta = 1/m`` with the vertical part of
