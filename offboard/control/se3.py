@@ -186,6 +186,16 @@ class SE3Controller:
     reference jerk and snap, u1 in N (and normalized with the vehicle's thrust
     model). No moments: the attitude law (:func:`attitude_moments`) runs in the
     autopilot.
+
+    The feed-forward divides by the *reference's* thrust per mass ``|r''_d + g a3|``
+    (not by the commanded ``|f| / m`` as Mellinger and Kumar's ``h_omega``); the two
+    agree at zero error and the feed-forward is zero for a free-fall reference.
+
+    Attributes:
+        saturated: whether :func:`~offboard.control.saturation.limit_thrust_vector`
+            changed the desired force at the last update (telemetry; no integrator uses it).
+        hover_estimator: the online mass estimator, or ``None`` if disabled in the gains.
+        thrust_model: newtons <-> the autopilot's normalized thrust command.
     """
 
     name = "se3"
