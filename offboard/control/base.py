@@ -212,8 +212,9 @@ def reference_feedforward(
 ) -> tuple[float, float, float, float, float, float]:  # fmt: skip
     """:func:`flat_feedforward` on the reference's own axes (:func:`flat_axes`), in one call.
 
-    Returns ``(w1, w2, w3, dw1, dw2, dw3)`` (rad/s, rad/s^2), all zero for a
-    free-fall reference (``r'' = -g a3``), which has no thrust direction.
+    Returns ``(w1, w2, w3, dw1, dw2, dw3)`` (rad/s, rad/s^2), all zero where the map
+    is singular: a free-fall reference (``r'' = -g a3``, no thrust direction, eq. 9)
+    or one with b3 along c2 (no heading, eq. 11).
     """
     tz = az + g
     tn = math.sqrt(ax * ax + ay * ay + tz * tz)
