@@ -205,7 +205,8 @@ def simulate(
     att_loop = att_loop(vehicle, gains) if att_loop is not None else None
     dt = 1.0 / inner_rate_hz
     n_steps = int(round(t_end_s * inner_rate_hz))
-    ratio = 1 if inner == "direct" else int(round(inner_rate_hz / outer_rate_hz))
+    log_every = int(round(inner_rate_hz / outer_rate_hz))  # the log is at the outer rate in every mode
+    ratio = 1 if inner == "direct" else log_every  # inner steps per controller update
     log = SimLog()
     sp: AttitudeThrust | None = None
     R_d = None
@@ -218,7 +219,7 @@ def simulate(
             ref = reference(t)
             sp = controller.update(t, state, ref)
             R_d = quat_to_rotmat(sp.attitude_q_enu_flu)
-            if k % (ratio if inner != "direct" else int(round(inner_rate_hz / outer_rate_hz))) == 0:
+            if k % log_every == 0:
                 R = quat_to_rotmat(state.attitude_q_enu_flu)
                 log.t_s.append(t)
                 log.position_m.append(state.position_enu_m)
