@@ -50,10 +50,11 @@ def test_from_hover_puts_the_hover_command_at_mg():
 
 
 def test_from_config_reads_the_vehicle_gains():
-    """GIVEN the px4_250 vehicle WHEN the model comes from its config THEN it is the file's PX4 quadratic model."""
+    """GIVEN the px4_250 vehicle WHEN the model comes from its config THEN it is the gains file's
+    model: linear, since PX4 compensates THR_MDL_FAC in its output driver."""
     v, g = vehicle_and_gains("px4_250")
     m = ThrustModel.from_config(v)
-    assert (m.thrust_max_n, m.thr_mdl_fac) == (g.thrust_model.thrust_max_n, 0.3)
+    assert (m.thrust_max_n, m.thr_mdl_fac) == (g.thrust_model.thrust_max_n, 0.0) == (27.65, 0.0)
     assert ThrustModel.from_config(g) == m == ThrustModel.from_config(g.thrust_model)
 
 
