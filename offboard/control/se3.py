@@ -212,6 +212,7 @@ class SE3Controller:
         self._kd = tuple(g.k_velocity_n_s_per_m.tolist())
         self._tmin = lim.thrust_min_n
         self._tmax = lim.thrust_max_n
+        self._rate_max = vehicle.max_body_rate_rad_s  # bound of the feed-forward body rates
         self._cos_tilt = math.cos(lim.max_tilt_rad)
         self._tan_tilt = math.tan(lim.max_tilt_rad)
         self._margin = lim.horizontal_thrust_margin_n
@@ -282,13 +283,21 @@ class SE3Controller:
         cb3z = 1.0 - 2.0 * (qx * qx + qy * qy)
         u1 = clamp(fx * cb3x + fy * cb3y + fz * cb3z, self._tmin, self._tmax)
 
-        # §II-B feed-forward on the axes of R_d (eq. 15-23), with u1/m = |r''_d + g a3|.
+        # §II-B feed-forward on the axes of R_d (eq. 15-23), with u1/m = |r''_d + g a3|,
+        # never below eps/m: a reference near free fall (which the planner's feasibility
+        # check refuses, but a hand-made one may ask for) must not demand huge rates.
         tz = az + g
         tn = math.sqrt(ax * ax + ay * ay + tz * tz)
         if tn > 1e-6:
             w1, w2, w3, dw1, dw2, dw3 = flat_feedforward(
-                b1x, b1y, b1z, b2x, b2y, b2z, b3x, b3y, b3z, cpsi, spsi, tn, jx, jy, jz, sx, sy, sz, dyaw, ddyaw
+                b1x, b1y, b1z, b2x, b2y, b2z, b3x, b3y, b3z, cpsi, spsi, max(tn, self._tmin / m),
+                jx, jy, jz, sx, sy, sz, dyaw, ddyaw,
             )
+            # Nothing faster than the vehicle's body-rate limit is fed forward (scaled as a vector).
+            wn = math.sqrt(w1 * w1 + w2 * w2 + w3 * w3)
+            if wn > self._rate_max:
+                k = self._rate_max / wn
+                w1, w2, w3, dw1, dw2, dw3 = w1 * k, w2 * k, w3 * k, dw1 * k, dw2 * k, dw3 * k
         else:  # a free-fall reference has no thrust direction to differentiate
             w1 = w2 = w3 = dw1 = dw2 = dw3 = 0.0
 

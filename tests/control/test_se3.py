@@ -237,3 +237,24 @@ def test_position_error_tilts_toward_the_target():
     R_d = quat_to_rotmat(SE3Controller(v, g).update(0.0, s, ref).attitude_q_enu_flu)
     assert R_d[0, 2] > 0.1 and abs(R_d[1, 2]) < 1e-12
     assert math.atan2(R_d[1, 0], R_d[0, 0]) == pytest.approx(0.5, abs=0.05)
+
+
+def test_feedforward_rates_never_exceed_the_body_rate_limit():
+    """GIVEN a reference close to free fall with a large jerk (rates far beyond the vehicle's
+    limit if fed forward as the flatness map asks) WHEN SE(3) runs THEN the feed-forward body
+    rate is at most max_body_rate_rad_s and finite."""
+    import numpy as np
+
+    from offboard.control.base import make_controller
+    from offboard.types import FlatOutput, VehicleState
+    from tests.control.helpers import vehicle_and_gains
+
+    v, g = vehicle_and_gains("hummingbird")
+    c = make_controller("se3", v, g)
+    ref = FlatOutput(0.0, np.array([0.0, 0.0, 1.0]), np.zeros(3), np.array([0.0, 0.0, -9.7]),
+                     np.array([30.0, 0.0, 0.0]), np.zeros(3), 0.0)  # fmt: skip
+    state = VehicleState(0.0, np.array([0.0, 0.0, 1.0]), np.zeros(3), np.array([1.0, 0, 0, 0]), np.zeros(3))
+    out = c.update(0.0, state, ref)
+    rate = float(np.linalg.norm(out.body_rate_flu_rad_s))
+    assert np.isfinite(rate) and rate <= v.max_body_rate_rad_s + 1e-9
+    assert rate > 0.5 * v.max_body_rate_rad_s  # the limit acts; the rate is not simply dropped
