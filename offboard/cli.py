@@ -17,12 +17,11 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 EXIT_BAD_INPUT = 2
 
@@ -54,6 +53,8 @@ def _violation_dict(v) -> dict[str, Any]:
 
 def _plan_report(spec: dict[str, Any], method: str, samples: int) -> tuple[Any, dict[str, Any]]:
     """Plan, time the solve, check feasibility; return the trajectory and the JSON report."""
+    import numpy as np
+
     from offboard.planner import parse_spec, plan
     from offboard.planner.feasibility import check_feasibility
     from offboard.planner.osqp_qp import vehicle_of
@@ -138,6 +139,8 @@ def _print_summary(out: dict[str, Any], traj) -> None:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from offboard.config import CONFIG_DIR, load_vehicle
     from offboard.planner import METHODS, parse_spec, plan
     from offboard.plots import plot_trajectory
@@ -186,6 +189,10 @@ def _passthrough(argv: list[str]) -> argparse.Namespace | None:
     if argv and argv[0] == "sim":
         return argparse.Namespace(command="sim", rest=argv[1:], func=cmd_sim)
     if len(argv) >= 2 and argv[0] == "bench" and argv[1] in BENCHMARKS:
+        # The targets are per core: single-threaded BLAS, set before numpy is imported
+        # (two BLAS threads squeezed onto the one pinned core slow every small product).
+        for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, "1")
         return argparse.Namespace(command="bench", what=argv[1], rest=argv[2:], func=cmd_bench)
     return None
 
@@ -228,11 +235,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    args = _passthrough(argv) or build_parser().parse_args(argv)  # before numpy is imported
     from offboard.config import ConfigError
     from offboard.planner import PlanError
 
-    argv = sys.argv[1:] if argv is None else argv
-    args = _passthrough(argv) or build_parser().parse_args(argv)
     try:
         return args.func(args)
     except (PlanError, ConfigError) as e:
