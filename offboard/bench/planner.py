@@ -146,7 +146,10 @@ def _table(r: dict[str, Any]) -> str:
     m = r["machine"]
     lines = [
         f"`offboard bench planner` on {m['cpu']} ({m['cores']} cores, {m['affinity']}), Python {m['python']}, "
-        f"numpy {m['numpy']}, {m['date']}. Median (min .. max) per solve over {r['repeats']} repetitions.",
+        f"numpy {m['numpy']}, {m['date']}. Median (min .. max) per solve over {r['repeats']} repetitions, "
+        "single-threaded BLAS. On the shared 2-core VM where this was run, the same measurement "
+        "varies by up to 1.7x from run to run (the VM alternates between two speeds): compare rows "
+        "within one run.",
         "",
         "| problem | method | time | target | vs peer | vs paper Table I |",
         "|---|---|---|---|---|---|",
@@ -182,6 +185,10 @@ def _table(r: dict[str, Any]) -> str:
     lines.append(f"| (c) | feasibility, {f['samples']} samples | {t(f['check'])} | <= 50 us | | |")
     lines.append(f"| (c) | sample + feasibility | {t(f['sample_and_check'])} | | | |")
     lines += [
+        "",
+        "For comparison, figures the issue's author measured on this machine class (not rerun here): "
+        "minsnap-trajectories 0.69 / 0.86 / 2.2 ms on (a)/(b)/(c), RotorPy 1.9 / 2.2 / 7.0 ms, and the C++ "
+        "library mav_trajectory_generation 9.9 / 18.3 / 91 us.",
         "",
         f"(d) costs {d['cost_ratio_to_unconstrained']:.3f}x the unconstrained snap; limits exceeded between its "
         f"sample points: {', '.join(d['violations_between_samples']) or 'none'}.",
