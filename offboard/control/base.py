@@ -82,10 +82,10 @@ def make_controller(name: str, vehicle: VehicleParams, gains=None) -> Controller
 def euler_zyx_from_quat(qw: float, qx: float, qy: float, qz: float) -> tuple[float, float, float]:
     """Z-Y-X ``(roll, pitch, yaw)`` (eq. 14) of a unit quaternion body -> world, rad."""
     roll = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
-    s = 2.0 * (qw * qy - qx * qz)
-    pitch = math.asin(1.0 if s > 1.0 else -1.0 if s < -1.0 else s)
-    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-    return roll, pitch, yaw
+    r10, r00 = 2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz)
+    # atan2, not asin: asin loses digits near +-90 deg (as offboard.frames.euler_zyx_from_rotmat).
+    pitch = math.atan2(2.0 * (qw * qy - qx * qz), math.hypot(r10, r00))
+    return roll, pitch, math.atan2(r10, r00)
 
 
 def quat_from_euler_zyx(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
@@ -128,34 +128,6 @@ def quat_from_rotmat(
 def wrap_pi(angle_rad: float) -> float:
     """Angle wrapped into [-pi, pi) (scalar form of :func:`offboard.frames.wrap_angle`)."""
     return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def flat_axes(
-    ax: float, ay: float, az: float, cpsi: float, spsi: float, g: float
-) -> tuple[float, float, float, float, float, float, float, float, float, float]:
-    """Body axes of the flatness map, eq. (9-12), and ``tn = |r'' + g a3|`` (= u1/m, eq. 10).
-
-    Returns ``(b1x, b1y, b1z, b2x, b2y, b2z, b3x, b3y, b3z, tn)``. Raises
-    ``ZeroDivisionError`` in free fall (``r'' = -g a3``) and for b3 along c2.
-    """
-    tz = az + g
-    tn = math.sqrt(ax * ax + ay * ay + tz * tz)
-    b3x, b3y, b3z = ax / tn, ay / tn, tz / tn
-    b1x, b1y, b1z = cpsi * b3z, spsi * b3z, -spsi * b3y - cpsi * b3x
-    inv = 1.0 / math.sqrt(b1x * b1x + b1y * b1y + b1z * b1z)
-    b1x, b1y, b1z = b1x * inv, b1y * inv, b1z * inv
-    return (
-        b1x,
-        b1y,
-        b1z,
-        b3y * b1z - b3z * b1y,
-        b3z * b1x - b3x * b1z,
-        b3x * b1y - b3y * b1x,
-        b3x,
-        b3y,
-        b3z,
-        tn,
-    )
 
 
 def flat_feedforward(
@@ -210,7 +182,7 @@ def reference_feedforward(
     sx: float, sy: float, sz: float,
     cpsi: float, spsi: float, dyaw: float, ddyaw: float, g: float,
 ) -> tuple[float, float, float, float, float, float]:  # fmt: skip
-    """:func:`flat_feedforward` on the reference's own axes (:func:`flat_axes`), in one call.
+    """:func:`flat_feedforward` on the reference's own axes (eq. 9-12), in one call.
 
     Returns ``(w1, w2, w3, dw1, dw2, dw3)`` (rad/s, rad/s^2), all zero where the map
     is singular: a free-fall reference (``r'' = -g a3``, no thrust direction, eq. 9)

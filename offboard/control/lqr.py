@@ -46,7 +46,7 @@ from offboard.control.base import (
 )
 from offboard.control.gains import ControllerGains
 from offboard.control.saturation import limit_tilt_roll_pitch
-from offboard.control.thrust import HoverThrustEstimator, ThrustModel
+from offboard.control.thrust import ThrustModel, hover_estimator_for
 from offboard.types import AttitudeThrust, FlatOutput, VehicleState
 
 __all__ = [
@@ -168,11 +168,7 @@ class LQRController:
         self._tmin = lim.thrust_min_n
         self._tmax = lim.thrust_max_n
         self._max_tilt = lim.max_tilt_rad
-        self.hover_estimator = (
-            HoverThrustEstimator(gains.hover_estimator, vehicle.mass_kg, vehicle.gravity_m_s2)
-            if gains.hover_estimator.enabled
-            else None
-        )
+        self.hover_estimator = hover_estimator_for(vehicle, gains)
 
     def reset(self) -> None:
         if self.hover_estimator is not None:
@@ -257,11 +253,7 @@ class LQRFullStateController:
         self._g = vehicle.gravity_m_s2
         self._tmin = lim.thrust_min_n
         self._tmax = lim.thrust_max_n
-        self.hover_estimator = (
-            HoverThrustEstimator(gains.hover_estimator, vehicle.mass_kg, vehicle.gravity_m_s2)
-            if gains.hover_estimator.enabled
-            else None
-        )
+        self.hover_estimator = hover_estimator_for(vehicle, gains)
 
     def reset(self) -> None:
         if self.hover_estimator is not None:
@@ -284,7 +276,7 @@ class LQRFullStateController:
         g = self._g
         cpsi, spsi = math.cos(yaw_d), math.sin(yaw_d)
 
-        # Reference flat state: attitude (eq. 9-13, inline as base.flat_axes), then the
+        # Reference flat state: attitude (eq. 9-13, inline), then the
         # rates and accelerations of eq. (15-23). The two singular references get no
         # feed-forward rates (as base.reference_feedforward) instead of a division by zero.
         tz = az + g

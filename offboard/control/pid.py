@@ -36,7 +36,7 @@ from offboard.config import VehicleParams
 from offboard.control.base import euler_zyx_from_quat, quat_from_euler_zyx, reference_feedforward, wrap_pi
 from offboard.control.gains import ControllerGains
 from offboard.control.saturation import limit_tilt_roll_pitch
-from offboard.control.thrust import HoverThrustEstimator, ThrustModel
+from offboard.control.thrust import ThrustModel, hover_estimator_for
 from offboard.types import AttitudeThrust, FlatOutput, VehicleState
 
 __all__ = ["position_linearization", "PIDController", "PIDAttitudeController"]
@@ -75,11 +75,7 @@ class PIDController:
         self._tmin = lim.thrust_min_n
         self._tmax = lim.thrust_max_n
         self._max_tilt = lim.max_tilt_rad
-        self.hover_estimator = (
-            HoverThrustEstimator(gains.hover_estimator, vehicle.mass_kg, vehicle.gravity_m_s2)
-            if gains.hover_estimator.enabled
-            else None
-        )
+        self.hover_estimator = hover_estimator_for(vehicle, gains)
         self.reset()
 
     def reset(self) -> None:

@@ -34,7 +34,7 @@ from offboard.config import VehicleParams
 from offboard.control.base import flat_feedforward, quat_from_rotmat
 from offboard.control.gains import ControllerGains
 from offboard.control.saturation import clamp, limit_thrust_vector
-from offboard.control.thrust import HoverThrustEstimator, ThrustModel
+from offboard.control.thrust import ThrustModel, hover_estimator_for
 from offboard.types import AttitudeThrust, FlatOutput, VehicleState
 
 __all__ = ["attitude_errors", "attitude_moments", "desired_rotation", "SE3Controller"]
@@ -216,11 +216,7 @@ class SE3Controller:
         self._cos_tilt = math.cos(lim.max_tilt_rad)
         self._tan_tilt = math.tan(lim.max_tilt_rad)
         self._margin = lim.horizontal_thrust_margin_n
-        self.hover_estimator = (
-            HoverThrustEstimator(gains.hover_estimator, vehicle.mass_kg, vehicle.gravity_m_s2)
-            if gains.hover_estimator.enabled
-            else None
-        )
+        self.hover_estimator = hover_estimator_for(vehicle, gains)
         self.saturated = False
 
     def reset(self) -> None:

@@ -42,7 +42,7 @@ from dataclasses import dataclass
 from offboard.config import VehicleParams
 from offboard.control.gains import ControllerGains, HoverEstimatorConfig, ThrustModelConfig, resolve_gains
 
-__all__ = ["ThrustModel", "HoverThrustEstimator"]
+__all__ = ["ThrustModel", "HoverThrustEstimator", "hover_estimator_for"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -204,3 +204,10 @@ class HoverThrustEstimator:
         self._b3z_prev = b3_z
         self._u_prev = thrust_n
         return 1.0 / self._theta
+
+
+def hover_estimator_for(vehicle, gains) -> "HoverThrustEstimator | None":
+    """The estimator a position controller uses, or ``None`` when ``[hover_estimator]`` is off."""
+    if not gains.hover_estimator.enabled:
+        return None
+    return HoverThrustEstimator(gains.hover_estimator, vehicle.mass_kg, vehicle.gravity_m_s2)
