@@ -95,6 +95,9 @@ class HermiteStructure:
         self.sel_ff, self.idx_ff = np.flatnonzero(ff), fi[ff] * self.n_free + fj[ff]
         self.sel_fp, self.idx_fp = np.flatnonzero(fp), fi[fp] * self.n_fixed + pj[fp]
         self.size_ff, self.size_fp = self.n_free * self.n_free, self.n_free * self.n_fixed
+        # Both blocks from one gather and one bincount: K_fp's entries follow K_ff's.
+        self.sel_k = np.concatenate([self.sel_ff, self.sel_fp])
+        self.idx_k = np.concatenate([self.idx_ff, self.size_ff + self.idx_fp])
         # Segment i's endpoint unknowns [node i derivs, node i+1 derivs] as one gather.
         self.endpoints = np.arange(n)[:, None] * r + a[None, :]
         self.exponent_sw = _POW2[r] + 0.5 - r
@@ -145,8 +148,9 @@ def _solve(durations_s: np.ndarray, values: np.ndarray, st: HermiteStructure) ->
         # Segment cost T^(1-2r) (s d)^T H0 (s d) = (s~ d)^T H0 (s~ d), s~_k = T^(k + 1/2 - r).
         sw = T ** st.exponent_sw
         M = (hermite_cost_matrix(r) * (sw[:, :, None] * sw[:, None, :])).ravel()
-        K_ff = np.bincount(st.idx_ff, M[st.sel_ff], st.size_ff).reshape(st.n_free, st.n_free)
-        K_fp = np.bincount(st.idx_fp, M[st.sel_fp], st.size_fp).reshape(st.n_free, st.n_fixed)
+        K = np.bincount(st.idx_k, M[st.sel_k], st.size_ff + st.size_fp)
+        K_ff = K[: st.size_ff].reshape(st.n_free, st.n_free)
+        K_fp = K[st.size_ff :].reshape(st.n_free, st.n_fixed)
         # K_ff is symmetric positive definite (well-posed problem): Cholesky, LAPACK dposv,
         # after a symmetric diagonal scaling to unit diagonal: with short and long segments
         # mixed, entries span T^-7 (and derivative orders T^k), and unscaled the solve
