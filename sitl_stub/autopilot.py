@@ -40,7 +40,8 @@ failsafe framework and the multicopter land detector:
   unless ``attitude_rate_feedforward = "all"``; type_mask 3 is attitude + thrust +
   yaw rate, 7 (MAVSDK's ``set_attitude``) attitude + thrust. With bit 128: body
   rates + thrust. Thrust: normalized, through the vehicle's thrust model; bit 64
-  leaves it at zero (as PX4), bit 32 takes ``-thrust_body[2]``.
+  leaves it at zero (as PX4), bit 32 takes ``-thrust_body[2]``. A setpoint whose
+  quaternion, used rates or thrust are not finite is dropped (no signal, no demand).
 * **Vision odometry** (PX4's ``handle_message_odometry``): ODOMETRY with
   estimator_type UNKNOWN, NAIVE, VISION or VIO is taken as EKF2 takes external
   vision; MOCAP is not fused (warned once), other types are refused. It is
@@ -435,6 +436,24 @@ class PositionDemand:
 Demand = IdleDemand | AttitudeDemand | RateDemand | PositionDemand
 
 
+def _used_fields_finite(sp: AttitudeSetpoint, yaw_rate_only: bool) -> bool:
+    """Whether every body rate and thrust value the demand will use is finite.
+
+    Used means not ignored by the type_mask; with an attitude and ``yaw_rate_only`` (PX4's
+    ``yaw_sp_move_rate``) the roll and pitch rates are not used whatever the mask says.
+    """
+    mask = sp.type_mask
+    bits = (TYPEMASK_ROLL_RATE_IGNORE, TYPEMASK_PITCH_RATE_IGNORE, TYPEMASK_YAW_RATE_IGNORE)
+    for axis, (bit, rate) in enumerate(zip(bits, sp.body_rate_frd_rad_s)):
+        if yaw_rate_only and axis < 2:
+            continue
+        if not mask & bit and not math.isfinite(rate):
+            return False
+    if mask & TYPEMASK_THRUST_BODY_SET and sp.thrust_body is not None:
+        return math.isfinite(sp.thrust_body[2])
+    return bool(mask & TYPEMASK_THROTTLE_IGNORE) or math.isfinite(sp.thrust_normalized)
+
+
 @dataclass
 class _Hold:
     position_enu_m: np.ndarray
@@ -616,8 +635,9 @@ class Autopilot:
         q = np.asarray(sp.q_ned_frd, dtype=float)
         if attitude and (not np.all(np.isfinite(q)) or float(q @ q) < 1e-6):
             return  # an attitude that is no rotation cannot be flown
-        if not math.isfinite(sp.thrust_normalized):
-            return
+        yaw_rate_only = attitude and self.params.attitude_rate_feedforward == "yaw"
+        if not _used_fields_finite(sp, yaw_rate_only):
+            return  # a NaN or infinite rate or thrust the demand would use must not reach the physics
         self._last_setpoint_s = t_s
         self.last_setpoint = sp
         if self.failsafe and self.user_intention is NavState.OFFBOARD:

@@ -294,6 +294,34 @@ def test_takeoff_climbs_to_takeoff_altitude_then_holds():
 # --- SET_ATTITUDE_TARGET interpretation ---------------------------------------------------------------
 
 
+@pytest.mark.parametrize(
+    "mask,rates,thrust,feedforward",
+    [
+        (128 | 6, (math.nan, 0.0, 0.0), 0.5, "yaw"),  # body rates: a NaN roll rate
+        (128, (0.0, 0.0, math.inf), 0.5, "yaw"),  # body rates: an infinite yaw rate
+        (0, (0.0, 0.0, math.nan), 0.5, "yaw"),  # attitude: the yaw rate feeds forward
+        (0, (math.nan, 0.0, 0.0), 0.5, "all"),  # attitude: every rate feeds forward
+        (7, (0.0, 0.0, 0.0), math.nan, "yaw"),  # attitude: a NaN thrust
+    ],
+)
+def test_setpoint_with_a_non_finite_value_in_use_is_dropped(mask, rates, thrust, feedforward):
+    """GIVEN a SET_ATTITUDE_TARGET whose rates or thrust in use are NaN or infinite WHEN it arrives THEN
+    it is no offboard signal and never becomes a demand (nothing non-finite reaches the physics)."""
+    ap = make(attitude_rate_feedforward=feedforward)
+    setpoint(ap, 0.0, mask, rates=rates, thrust=thrust)
+    assert ap.last_setpoint is None
+    assert cmd(ap, 0.0, MAV_CMD.DO_SET_MODE, 1, 6) == MAV_RESULT.TEMPORARILY_REJECTED
+
+
+def test_setpoint_with_a_non_finite_value_not_in_use_is_flown():
+    """GIVEN NaN in fields PX4 does not use (ignored rates, roll/pitch rates with an attitude, the thrust
+    with bit 64) WHEN the setpoint streams THEN OFFBOARD is accepted and the demand is finite."""
+    for mask, rates, thrust in [(7, (math.nan,) * 3, 0.5), (0, (math.nan, math.nan, 0.1), 0.5), (7 | 64, (0.0,) * 3, math.nan)]:
+        d = offboard_demand(mask, rates=rates, thrust=thrust)
+        assert isinstance(d, AttitudeDemand), (mask, rates, thrust)
+        assert np.all(np.isfinite(d.body_rate_ff_flu_rad_s)) and math.isfinite(d.thrust_n)
+
+
 def offboard_demand(mask, q=(1.0, 0.0, 0.0, 0.0), rates=(0.0, 0.0, 0.0), thrust=0.5):
     ap = make()
     setpoint(ap, 0.0, mask, q, rates, thrust)
