@@ -213,7 +213,7 @@ def solve_osqp(problem: PlanningProblem) -> Trajectory:
         # quantity is its offset) meets the limits or nothing does.
         W, iterations = np.zeros((0, 3)), 0
         if vehicle is None:
-            bounds = [_axis_constraints(red, lim, a, None)[1:3] for a in range(3)]
+            bounds = [_axis_bounds(red, lim, a) for a in range(3)]
         else:
             bounds = [_coupled_constraints(red, lim, vehicle)[1:]]
         if any(np.any(lower > 1e-9) or np.any(upper < -1e-9) for lower, upper in bounds):
@@ -247,29 +247,41 @@ def _yaw(problem: PlanningProblem) -> np.ndarray:
     return yaw_qp.to_coefficients(xy)[..., 0]
 
 
-def _axis_constraints(red: _Reduced, lim, a: int, _unused) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray, list[str]]:
-    """Rows and bounds of axis a's per-axis limits (velocity, acceleration, position box)."""
-    blocks, lo, hi, names = [], [], [], []
+def _per_axis_orders(lim) -> list[int]:
+    """Derivative orders with per-axis limits, in the row order of the constraint matrix."""
+    orders = []
     if lim.velocity_m_s is not None:
-        blocks.append(red.rows[1])
-        lo.append(-lim.velocity_m_s[a] - red.offsets[1][:, a])
-        hi.append(lim.velocity_m_s[a] - red.offsets[1][:, a])
-        names.append("velocity")
+        orders.append(1)
     if lim.acceleration_m_s2 is not None:
-        blocks.append(red.rows[2])
-        lo.append(-lim.acceleration_m_s2[a] - red.offsets[2][:, a])
-        hi.append(lim.acceleration_m_s2[a] - red.offsets[2][:, a])
-        names.append("acceleration")
+        orders.append(2)
     if lim.position_min_m is not None or lim.position_max_m is not None:
-        pmin = -np.inf if lim.position_min_m is None else lim.position_min_m[a]
-        pmax = np.inf if lim.position_max_m is None else lim.position_max_m[a]
-        blocks.append(red.rows[0])
-        lo.append(pmin - red.offsets[0][:, a])
-        hi.append(pmax - red.offsets[0][:, a])
-        names.append("position")
-    if not blocks:
-        return sp.csr_matrix((0, red.n)), np.zeros(0), np.zeros(0), names
-    return sp.vstack(blocks, format="csr"), np.concatenate(lo), np.concatenate(hi), names
+        orders.append(0)
+    return orders
+
+
+def _axis_rows(red: _Reduced, lim) -> sp.csr_matrix:
+    """Rows of the per-axis limits (velocity, acceleration, position box): the same for every axis."""
+    orders = _per_axis_orders(lim)
+    if not orders:
+        return sp.csr_matrix((0, red.n))
+    return sp.vstack([red.rows[k] for k in orders], format="csr")
+
+
+def _axis_bounds(red: _Reduced, lim, a: int) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of axis a's per-axis limits on the rows of :func:`_axis_rows`."""
+    lo, hi = [], []
+    for k in _per_axis_orders(lim):
+        if k == 0:
+            low = -np.inf if lim.position_min_m is None else lim.position_min_m[a]
+            high = np.inf if lim.position_max_m is None else lim.position_max_m[a]
+        else:
+            bound = (lim.velocity_m_s if k == 1 else lim.acceleration_m_s2)[a]
+            low, high = -bound, bound
+        lo.append(low - red.offsets[k][:, a])
+        hi.append(high - red.offsets[k][:, a])
+    if not lo:
+        return np.zeros(0), np.zeros(0)
+    return np.concatenate(lo), np.concatenate(hi)
 
 
 def _infeasible(problem: PlanningProblem) -> InfeasibleError:
@@ -307,7 +319,9 @@ def _run(solver: osqp.OSQP, problem: PlanningProblem, P, q, A, lower, upper, w0)
 
 
 def _setup(P: np.ndarray, q: np.ndarray, A: sp.csr_matrix, lower: np.ndarray, upper: np.ndarray) -> osqp.OSQP:
-    solver = osqp.OSQP()
+    # algebra named: otherwise each OSQP() probes (imports) the optional CUDA and MKL
+    # backends, about 0.1 ms per construction.
+    solver = osqp.OSQP(algebra="builtin")
     solver.setup(
         sp.csc_matrix(np.triu(P)), q, sp.csc_matrix(A), lower, upper,
         verbose=False, eps_abs=_LOOSE_EPS, eps_rel=_LOOSE_EPS, polishing=False, max_iter=_LOOSE_MAX_ITER,
@@ -323,8 +337,9 @@ def _solve_per_axis(red: _Reduced, lim, problem: PlanningProblem) -> tuple[np.nd
     W = np.empty_like(W0)
     iterations = 0
     solver = None
+    A = _axis_rows(red, lim)
     for a in range(3):
-        A, lower, upper, _ = _axis_constraints(red, lim, a, None)
+        lower, upper = _axis_bounds(red, lim, a)
         q = np.ascontiguousarray(red.q[:, a])  # OSQP's update reads raw memory: no strided views
         if solver is None:
             solver = _setup(red.P, q, A, lower, upper)
@@ -338,8 +353,9 @@ def _solve_per_axis(red: _Reduced, lim, problem: PlanningProblem) -> tuple[np.nd
 def _coupled_constraints(red: _Reduced, lim, vehicle: VehicleParams) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray]:
     """All limits over the stacked unknowns [w_x, w_y, w_z], thrust included (module docstring)."""
     blocks, lo, hi = [], [], []
+    A = _axis_rows(red, lim)
     for a in range(3):
-        A, lower, upper, _ = _axis_constraints(red, lim, a, None)
+        lower, upper = _axis_bounds(red, lim, a)
         if A.shape[0]:
             e = sp.csr_matrix(([1.0], ([0], [a])), shape=(1, 3))
             blocks.append(sp.kron(e, A, format="csr"))
