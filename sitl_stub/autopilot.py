@@ -136,6 +136,7 @@ MAV_MODE_FLAG_GUIDED_ENABLED = 8
 
 FORCE_MAGIC = 21196  # param2 of ARM_DISARM: skip checks / kill
 
+MSG_ID_HEARTBEAT = 0
 MSG_ID_AUTOPILOT_VERSION = 148
 MSG_ID_HOME_POSITION = 242
 
@@ -748,6 +749,10 @@ class Autopilot:
             return MAV_RESULT.ACCEPTED
         if c == MAV_CMD.SET_MESSAGE_INTERVAL:
             if not math.isfinite(p[0]) or not math.isfinite(p[1]) or not self._can_send(int(p[0])):
+                return MAV_RESULT.DENIED
+            if int(p[0]) == MSG_ID_HEARTBEAT:
+                # PX4 never changes its heartbeat rate (the link liveness GCSs watch); it answers FAILED,
+                # the stub DENIED as for every interval it refuses
                 return MAV_RESULT.DENIED
             self._out.append(MessageInterval(int(p[0]), int(p[1])))
             return MAV_RESULT.ACCEPTED

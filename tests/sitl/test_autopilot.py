@@ -545,6 +545,16 @@ def test_request_for_a_message_the_stub_cannot_send_is_denied():
     assert cmd(ap, 0.0, MAV_CMD.SET_MESSAGE_INTERVAL, 24, 100000) == MAV_RESULT.DENIED
 
 
+def test_heartbeat_interval_cannot_be_changed():
+    """GIVEN SET_MESSAGE_INTERVAL for HEARTBEAT (id 0), to stop it or to change its rate WHEN handled
+    THEN refused and no interval is queued: as PX4, the 1 Hz heartbeat that tells GCSs the link is
+    alive cannot be silenced by a client."""
+    ap = make()
+    for interval_us in (-1, 100000):
+        assert cmd(ap, 0.0, MAV_CMD.SET_MESSAGE_INTERVAL, 0, interval_us) == MAV_RESULT.DENIED
+    assert not [o for o in ap.drain() if isinstance(o, MessageInterval)]
+
+
 def test_parameters_by_px4_name():
     """GIVEN the PX4 parameters WHEN set within bounds THEN they apply at once (COM_OF_LOSS_T changes the
     offboard check); out of bounds, unknown or read-only (MAV_SYS_ID) THEN refused and unchanged."""
