@@ -95,13 +95,6 @@ class EqualityQP:
     def basis(self) -> np.ndarray:
         return legendre_basis_change(self.degree, self.r)
 
-    def row_at(self, seg: int, k: int, tau: float) -> np.ndarray:
-        """Row over all unknowns giving the real-time k-th derivative at (seg, tau)."""
-        row = np.zeros(self.n_vars)
-        nv = self.degree + 1
-        row[seg * nv : (seg + 1) * nv] = basis_row(self.degree, k, tau) @ self.basis() * self.durations_s[seg] ** -k
-        return row
-
     def to_coefficients(self, x: np.ndarray) -> np.ndarray:
         """(n, degree + 1, m) monomial coefficients in tau from unknowns (n (degree+1), m)."""
         n = self.durations_s.shape[0]

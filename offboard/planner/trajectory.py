@@ -76,9 +76,8 @@ class Trajectory:
         cost: the optimal value of eq. (29) summed over x, y, z (m^2/s^7), if known.
         yaw_cost: eq. (30) for yaw (rad^2/s^3), if known.
 
-    Outside ``[times_s[0], times_s[-1]]`` the end segments are extrapolated; use
-    :meth:`clamp_time` (done by :meth:`sample` with ``clamp=True``) to hold the
-    end state instead.
+    Outside ``[times_s[0], times_s[-1]]`` :meth:`sample` holds the end states
+    (``clamp=True``, the default); the derivative accessors extrapolate the end segments.
     """
 
     def __init__(
@@ -182,9 +181,6 @@ class Trajectory:
             Segment(float(self.times_s[i]), float(self.durations_s[i]), self.position_coeffs[i], self.yaw_coeffs[i])
             for i in range(self.n_segments)
         ]
-
-    def clamp_time(self, t_s):
-        return np.clip(t_s, self.times_s[0], self.times_s[-1])
 
     # --- evaluation ---------------------------------------------------------
 
