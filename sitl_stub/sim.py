@@ -18,8 +18,9 @@ Lockstep mode (``--lockstep``), the contract with the app:
   a pose; its capture time ``c`` is the newest published capture time (``t_s``
   of the pose). Without mocap (``--no-mocap``) every ``1 / mocap_rate_hz`` of
   simulated time is a sync point with ``c`` = that time.
-* A sync point is **answered** once a SET_ATTITUDE_TARGET has arrived for the
-  vehicle (on any of its links) with ``time_boot_ms >= round(1000 c) - 1``
+* A sync point is **answered** once a SET_ATTITUDE_TARGET that the autopilot
+  takes as an offboard signal has arrived for the vehicle (on any of its links)
+  with ``time_boot_ms >= round(1000 c) - 1``
   (1 ms of slack for the sender's rounding). The app answers by stamping each
   setpoint with the timestamp of the pose it answers (DESIGN.md's tick). A
   MAVLink-only client can echo the ``time_boot_ms`` of the ATTITUDE_QUATERNION
@@ -29,7 +30,7 @@ Lockstep mode (``--lockstep``), the contract with the app:
   wall time has passed, which counts as a *missed deadline* for each vehicle
   still silent. A lost capture (dropout, also one published as NaN) is no sync
   point: nothing waits for it.
-* A vehicle is streaming while it received a SET_ATTITUDE_TARGET within the last
+* A vehicle is streaming while it received such a setpoint within the last
   ``lockstep_stream_window_s`` of wall time. After 20 missed deadlines in a row
   its setpoints evidently follow another clock: the loop stops waiting for it
   (and says so on stderr) until one of them answers a sync point again. When no vehicle streams (before
@@ -273,9 +274,11 @@ class VehicleSim:
                 if kind == "SET_ATTITUDE_TARGET":
                     if msg.target_system not in (0, ap.params.system_id):
                         continue
-                    ap.handle_attitude_target(t_s, decode_attitude_target(msg))
-                    self.last_setpoint_wall_s = wall_s
-                    self.last_setpoint_ms = max(self.last_setpoint_ms, int(msg.time_boot_ms))
+                    sp = decode_attitude_target(msg)
+                    ap.handle_attitude_target(t_s, sp)
+                    if ap.last_setpoint is sp:  # else dropped (no offboard signal, e.g. a NaN field): no answer
+                        self.last_setpoint_wall_s = wall_s
+                        self.last_setpoint_ms = max(self.last_setpoint_ms, sp.time_boot_ms)
                     self.setpoints_received += 1
                 elif kind in ("COMMAND_LONG", "COMMAND_INT"):
                     if msg.target_system not in (0, ap.params.system_id):
