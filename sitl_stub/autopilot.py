@@ -166,7 +166,7 @@ class NavState(enum.Enum):
     ACRO = (5, 0)
     OFFBOARD = (6, 0)
     STAB = (7, 0)
-    TERMINATION = (10, 0)  # PX4 has no main mode for it; reported so GCSs show "unknown"
+    TERMINATION = (10, 0)  # PX4_CUSTOM_MAIN_MODE_TERMINATION (v1.16+); never entered here: a kill disarms
 
     @property
     def label(self) -> str:
