@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import os
 import socket
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -75,6 +76,14 @@ def load_signing_key(path: str | Path) -> bytes:
     raise ValueError(f"{path}: a signing key is 64 hex digits or 32 raw bytes, got {len(data)} bytes")
 
 
+_EPOCH_2015_S = 1420070400
+
+
+def signing_timestamp_now() -> int:
+    """MAVLink 2 signing timestamp of the wall clock: 10 us units since 2015-01-01 (wall time by definition)."""
+    return int((max(time.time(), _EPOCH_2015_S) - _EPOCH_2015_S) * 100_000)
+
+
 class UdpLink:
     """One MAVLink 2 UDP link: bound locally, sending to a fixed remote.
 
@@ -115,10 +124,7 @@ class UdpLink:
             self.mav.signing.sign_outgoing = True
             self.mav.signing.allow_unsigned_callback = lambda _mav, msg_id: msg_id in UNSIGNED_ALLOWED
             self.mav.signing.link_id = 0
-            epoch_2015 = 1420070400
-            import time  # noqa: PLC0415  (the signing timestamp is wall time by definition)
-
-            self.mav.signing.timestamp = int((max(time.time(), epoch_2015) - epoch_2015) * 100_000)
+            self.mav.signing.timestamp = signing_timestamp_now()
 
     @property
     def signing(self) -> bool:
@@ -136,6 +142,11 @@ class UdpLink:
 
     def send(self, msg) -> None:
         """Pack (with sequence number and signature) and send one message."""
+        if self.mav.signing.sign_outgoing:
+            # pymavlink adds 1 (10 us) per signed message, far slower than the clock: brought up to
+            # wall time, or after a minute a newly connecting signed client rejects every message
+            # ("new stream" more than one minute behind its own timestamp, as the spec says)
+            self.mav.signing.timestamp = max(self.mav.signing.timestamp, signing_timestamp_now())
         self.write(msg.pack(self.mav))
 
     def receive(self) -> list:

@@ -301,6 +301,31 @@ def test_signing_rejects_unsigned_and_wrong_key(stub_inprocess, mav_client, mav,
     assert ack is not None and ack.result == mavlink2.MAV_RESULT_ACCEPTED
 
 
+def test_signed_messages_reach_a_client_that_connects_after_a_minute(mav_client):
+    """GIVEN a signing link whose timestamp lags the clock by two minutes (as pymavlink's +1 per message
+    leaves it after a few minutes of running) WHEN a signed client with a wall-clock timestamp (pymavlink's
+    setup_signing default) connects THEN it accepts the link's messages: a new stream may be at most one
+    minute behind the receiver, so the link must keep its signing timestamp on wall time."""
+    from sitl_stub.mavlink_io import UdpLink, signing_timestamp_now
+
+    conn, port = mav_client()
+    conn.setup_signing(KEY, sign_outgoing=True)
+    link = UdpLink("onboard", 0, port, signing_key=KEY)
+    try:
+        link.mav.signing.timestamp = signing_timestamp_now() - 120 * 100_000
+        for _ in range(3):
+            link.send(link.mav.heartbeat_encode(2, 12, 0, 0, 3))
+            link.send(link.mav.system_time_encode(0, 1234))
+        got = None
+        for _ in range(50):
+            got = conn.recv_match(type="SYSTEM_TIME", blocking=True, timeout=0.1)
+            if got is not None:
+                break
+        assert got is not None and got._signed and got.time_boot_ms == 1234
+    finally:
+        link.close()
+
+
 def test_signing_off_by_default_accepts_unsigned(stub_inprocess, mav_client, mav):
     """GIVEN no key WHEN an unsigned command arrives THEN it is answered, and the stub's messages are unsigned."""
     conn, port = mav_client()
