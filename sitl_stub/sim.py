@@ -281,9 +281,7 @@ class VehicleSim:
                         self.last_setpoint_ms = max(self.last_setpoint_ms, sp.time_boot_ms)
                     self.setpoints_received += 1
                 elif kind in ("COMMAND_LONG", "COMMAND_INT"):
-                    if msg.target_system not in (0, ap.params.system_id):
-                        continue
-                    if msg.target_component not in (0, 1):
+                    if not self._command_for_us(msg):
                         continue
                     ap.handle_command(t_s, decode_command(msg))
                     self._dispatch(t_s, ls)
@@ -314,6 +312,17 @@ class VehicleSim:
                             )
                         )
         self._dispatch(t_s, None)
+
+    #: commands PX4 also takes broadcast (target_system 0, any component); REQUEST_PROTOCOL_VERSION
+    #: and REQUEST_AUTOPILOT_CAPABILITIES (``MavlinkReceiver::evaluate_target_ok``)
+    BROADCAST_COMMANDS = frozenset({519, 520})
+
+    def _command_for_us(self, msg) -> bool:
+        """PX4's addressing of a command: to our system id and to our component or all (0); a broadcast
+        (target_system 0) only for :attr:`BROADCAST_COMMANDS`, so a broadcast arm arms no vehicle."""
+        if int(msg.command) in self.BROADCAST_COMMANDS:
+            return msg.target_system in (0, self.autopilot.params.system_id)
+        return msg.target_system == self.autopilot.params.system_id and msg.target_component in (0, 1)
 
     VISION_MISMATCH_M = 0.3
 

@@ -132,6 +132,23 @@ def test_commands_are_acknowledged_over_udp(stub_inprocess, mav_client, mav, cmd
     assert (ack.target_system, ack.target_component) == (200, 191)
 
 
+def test_broadcast_commands_are_ignored_except_capability_requests(stub_inprocess, mav_client, mav):
+    """GIVEN COMMAND_LONGs with target_system 0 (broadcast) WHEN an arm, then a capabilities request
+    arrive THEN, as PX4 (evaluate_target_ok), the arm is ignored (no ACK, not armed: a broadcast must not
+    arm every vehicle on the network) and the capabilities request is answered; a command for another
+    system id is ignored too."""
+    conn, port = mav_client()
+    stub = stub_inprocess(port, "--speed", "4")
+    assert conn.wait_heartbeat(timeout=10) is not None
+    conn.mav.command_long_send(0, 0, 400, 0, 1, 0, 0, 0, 0, 0, 0)  # broadcast arm
+    conn.mav.command_long_send(2, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)  # arm for system 2
+    conn.mav.command_long_send(0, 0, 520, 0, 1, 0, 0, 0, 0, 0, 0)  # broadcast capabilities request
+    acks = []
+    marker = mav.recv(conn, "COMMAND_ACK", 10, lambda m: acks.append(m.command) or m.command == 520)
+    assert marker is not None and marker.result == mavlink2.MAV_RESULT_ACCEPTED
+    assert 400 not in acks and not stub.vehicle.autopilot.armed
+
+
 def test_request_message_sends_autopilot_version_and_home(stub_inprocess, mav_client, mav):
     """GIVEN the stub WHEN MAV_CMD_REQUEST_MESSAGE for AUTOPILOT_VERSION and HOME_POSITION THEN both
     messages arrive, AUTOPILOT_VERSION advertising MAVLink 2 and SET_ATTITUDE_TARGET."""
