@@ -81,6 +81,12 @@ def build_simulation(args: argparse.Namespace):
     if not (args.speed > 0 and math.isfinite(args.speed)):
         raise ConfigError("--speed must be a finite number > 0")
     config = simmod.load_sitl_config(args.config)
+    first_id = config.autopilot.system_id if args.system_id is None else args.system_id
+    if not 1 <= first_id <= first_id + args.vehicles - 1 <= 250:
+        raise ConfigError(
+            f"MAVLink system ids {first_id}..{first_id + args.vehicles - 1} (--system-id or [autopilot] system_id, "
+            "plus one per vehicle) must lie in 1..250 (PX4's MAV_SYS_ID range)"
+        )
     vehicle = load_vehicle(args.vehicle)
     key_file = args.signing_key_file or config.signing_key_file
     key = load_signing_key(key_file) if key_file else None

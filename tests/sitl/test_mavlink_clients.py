@@ -449,6 +449,16 @@ def test_sigterm_stops_cleanly(stub_process, mav_client):
     assert s.stop() == 0
 
 
+@pytest.mark.parametrize("args", [["--system-id", "0"], ["--system-id", "250", "--vehicles", "2"], ["--system-id", "300"]])
+def test_system_id_out_of_range_is_a_configuration_error(args, capsys):
+    """GIVEN system ids outside 1..250 (0 is the broadcast address; above 255 does not fit the MAVLink
+    header, and crashed the loop at its first send) WHEN the stub starts THEN it exits with 2 and says why."""
+    from sitl_stub.__main__ import main
+
+    assert main(["--no-mocap", "--onboard-port", "0", "--gcs-port", "-1", "--duration", "0.01", *args]) == 2
+    assert "system ids" in capsys.readouterr().err
+
+
 def test_multiple_vehicles_get_offset_ports_and_ids(stub_process, mav):
     """GIVEN --vehicles 2 WHEN started THEN instance 1 has every port + 1 and system id 2, and its
     heartbeat arrives on the client port + 1."""
