@@ -30,7 +30,8 @@ failsafe framework and the multicopter land detector:
   current mode cannot run (e.g. OFFBOARD with no setpoints). Disarming in the
   air is refused unless param2 is 21196, which disarms at once (kill).
 * **Land detector**: ``landed`` once the vehicle touches the ground and its
-  speed stays below ``LNDMC_Z_VEL_MAX`` for ``LNDMC_TRIG_TIME``; auto-disarm
+  vertical speed stays below ``LNDMC_Z_VEL_MAX`` and its horizontal speed below
+  ``LNDMC_XY_VEL_MAX`` (PX4's default 1.5 m/s) for ``LNDMC_TRIG_TIME``; auto-disarm
   ``COM_DISARM_LAND`` after landing, and ``COM_DISARM_PRFLT`` after arming
   without taking off.
 * **SET_ATTITUDE_TARGET** (PX4's ``handle_message_set_attitude_target``): an
@@ -133,6 +134,8 @@ MAV_MODE_FLAG_MANUAL_INPUT_ENABLED = 64
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_MODE_FLAG_STABILIZE_ENABLED = 16
 MAV_MODE_FLAG_GUIDED_ENABLED = 8
+
+LNDMC_XY_VEL_MAX_M_S = 1.5  # PX4's LNDMC_XY_VEL_MAX default: largest horizontal speed still landed, m/s
 
 FORCE_MAGIC = 21196  # param2 of ARM_DISARM: skip checks / kill
 
@@ -897,7 +900,8 @@ class Autopilot:
 
     def _update_land_detector(self, t_s: float, on_ground: bool) -> None:
         vx, vy, vz = self._velocity_enu_m_s  # math on floats: np.linalg.norm costs ~3 us per step
-        slow = math.sqrt(vx * vx + vy * vy + vz * vz) < self.params.LNDMC_Z_VEL_MAX
+        # PX4's multicopter land detector: vertical and horizontal speed bounded separately
+        slow = abs(vz) < self.params.LNDMC_Z_VEL_MAX and math.hypot(vx, vy) < LNDMC_XY_VEL_MAX_M_S
         if on_ground and slow:
             if self._ground_since_s is None:
                 self._ground_since_s = t_s

@@ -263,6 +263,24 @@ def test_land_detector_and_auto_disarm():
     assert not ap.armed
 
 
+def test_land_detector_bounds_vertical_and_horizontal_speed_separately():
+    """GIVEN ground contact WHEN the vehicle slides at 0.8 m/s (under PX4's LNDMC_XY_VEL_MAX 1.5, over
+    LNDMC_Z_VEL_MAX 0.5) THEN it is detected landed after LNDMC_TRIG_TIME; WHEN it moves vertically at
+    0.6 m/s (over LNDMC_Z_VEL_MAX) or horizontally at 2 m/s THEN it is not."""
+
+    def landed_after(velocity):
+        ap, f = offboard_flying(LNDMC_TRIG_TIME=0.5)
+        f.ground()
+        for _ in range(100):
+            ap.update(f.t, np.zeros(3), np.array(velocity, float), 0.0, True)
+            f.t += DT
+        return ap.landed
+
+    assert landed_after([0.8, 0.0, 0.0])
+    assert not landed_after([0.0, 0.0, -0.6])
+    assert not landed_after([2.0, 0.0, 0.0])
+
+
 def test_preflight_auto_disarm():
     """GIVEN armed on the ground WHEN it never takes off for COM_DISARM_PRFLT THEN disarmed."""
     ap = make(COM_DISARM_PRFLT=3.0)
