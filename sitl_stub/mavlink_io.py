@@ -516,7 +516,3 @@ def decode_odometry(msg) -> VisionOdometry:
     else:
         pos = np.full(3, np.nan)
     return VisionOdometry(int(msg.time_usec), pos, np.array(msg.q, dtype=float), int(msg.estimator_type), frame)
-
-
-def is_finite_quaternion(q) -> bool:
-    return all(math.isfinite(v) for v in q)
