@@ -27,8 +27,10 @@ failsafe framework and the multicopter land detector:
   so fresh setpoints clear the failsafe and return to OFFBOARD, as PX4's
   failsafe framework does for this condition.
 * **Arming** (``MAV_CMD_COMPONENT_ARM_DISARM``, 400): arming is refused when the
-  current mode cannot run (e.g. OFFBOARD with no setpoints). Disarming in the
-  air is refused unless param2 is 21196, which disarms at once (kill).
+  current mode cannot run (e.g. OFFBOARD with no setpoints); param2 = 21196 does
+  not skip these checks, since PX4 runs them for every external arm command
+  (``arm(reason, from_external || !forced)``). Disarming in the air is refused
+  unless param2 is 21196, which disarms at once (kill).
 * **Land detector**: ``landed`` once the vehicle touches the ground and its
   vertical speed stays below ``LNDMC_Z_VEL_MAX`` and its horizontal speed below
   ``LNDMC_XY_VEL_MAX`` (PX4's default 1.5 m/s) for ``LNDMC_TRIG_TIME``; auto-disarm
@@ -329,7 +331,8 @@ class VisionOdometry:
         time_usec: the sender's timestamp, us.
         position_ned_m: position, NED (LOCAL_ENU and LOCAL_FLU already converted, as PX4's
             receiver does), m; NaN when the frame is one PX4 does not take.
-        q_ned_frd: attitude [w, x, y, z], FRD -> NED.
+        q_ned_frd: attitude [w, x, y, z] as sent (FRD -> NED for LOCAL_NED; not converted for
+            the ENU/FLU frames, and not used by the stub, which flies on its own truth).
         estimator_type: MAV_ESTIMATOR_TYPE (0 unknown, 1 naive, 2 VISION, 3 VIO, 6 MOCAP...).
         frame_id: MAV_FRAME of the pose, as sent.
     """

@@ -475,7 +475,8 @@ def statustext_messages(mav: mavlink2.MAVLink, severity: int, text: str) -> list
 
 
 def decode_command(msg) -> CommandLong:
-    """COMMAND_LONG or COMMAND_INT as a :class:`CommandLong` (COMMAND_INT's x, y as degE7 -> float)."""
+    """COMMAND_LONG or COMMAND_INT as a :class:`CommandLong` (COMMAND_INT's x, y, z as params 5-7: x and y
+    keep their integer degE7 value, unscaled; the frame field is not looked at)."""
     if msg.get_type() == "COMMAND_INT":
         params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), float(msg.z))
     else:
