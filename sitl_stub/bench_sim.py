@@ -170,15 +170,18 @@ def run(
             with lock:
                 n = state["answered"]
                 t_last, t_first = state["t_last"], state["t_first"]
+            # sends hold the lock: the Zenoh callback thread sends setpoints on the same connection
+            # (pymavlink's sequence number and signing state are not thread-safe)
             if n > 5 and not armed:
-                conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+                with lock:
+                    conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
                 armed = True
             if n > 10 and not started:
-                conn.mav.command_long_send(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0)
-                started = True
                 with lock:
+                    conn.mav.command_long_send(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0)
                     state["t_first"], state["wall_first"] = state["t_last"], state["wall_last"]
                     state["mark_cpu"] = True  # the next answer starts the CPU-time window
+                started = True
             if started and t_last is not None and t_last - state["t_first"] >= duration_s:
                 break
         else:
