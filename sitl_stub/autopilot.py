@@ -22,8 +22,8 @@ failsafe framework and the multicopter land detector:
   refused mode switch so; not ``DENIED``).
 * **Offboard loss**: in OFFBOARD, no setpoint for ``COM_OF_LOSS_T`` starts a
   failsafe: the vehicle holds (AUTO.LOITER) for ``COM_FAIL_ACT_T``, then takes the
-  action of ``COM_OBL_RC_ACT`` (4 = Land by default here; 5 = Hold; 7 = Disarm;
-  0-3 need RC or RTL and fall back to Land). The user's intention stays OFFBOARD,
+  action of ``COM_OBL_RC_ACT`` (4 = Land by default here; 5 = Hold; 6 = Terminate,
+  modelled as a kill; 7 = Disarm; 0-3 need RC or RTL and fall back to Land). The user's intention stays OFFBOARD,
   so fresh setpoints clear the failsafe and return to OFFBOARD, as PX4's
   failsafe framework does for this condition.
 * **Arming** (``MAV_CMD_COMPONENT_ARM_DISARM``, 400): arming is refused when the
@@ -217,7 +217,8 @@ class AutopilotParams:
 
     Attributes:
         COM_OF_LOSS_T: offboard setpoint timeout, s (PX4 default 1.0).
-        COM_OBL_RC_ACT: action after offboard loss (PX4 enum; 4 = Land, 5 = Hold, 7 = Disarm).
+        COM_OBL_RC_ACT: action after offboard loss (PX4 enum; 4 = Land, 5 = Hold, 6 = Terminate, 7 = Disarm;
+            stub default 4, PX4's 0 = Position needs RC).
         COM_FAIL_ACT_T: hold time before a failsafe action, s (PX4 default 5).
         COM_DISARM_LAND: auto-disarm delay after landing, s; <= 0 disables (PX4 default 2).
         COM_DISARM_PRFLT: auto-disarm if no takeoff after arming, s; <= 0 disables (PX4 default 10).
