@@ -272,7 +272,8 @@ class VehicleSim:
             for msg in ls.link.receive():
                 kind = msg.get_type()
                 if kind == "SET_ATTITUDE_TARGET":
-                    if msg.target_system not in (0, ap.params.system_id):
+                    # PX4 takes it for its system and component, or for 0 (handle_message_set_attitude_target)
+                    if msg.target_system not in (0, ap.params.system_id) or msg.target_component not in (0, 1):
                         continue
                     sp = decode_attitude_target(msg)
                     ap.handle_attitude_target(t_s, sp)

@@ -425,7 +425,8 @@ def test_lockstep_without_client_does_not_hang(stub_inprocess, mav_client, mav):
 def test_lockstep_a_dropped_setpoint_answers_no_tick(stub_inprocess, mav_client, mav):
     """GIVEN lockstep WHEN a SET_ATTITUDE_TARGET the autopilot drops (NaN thrust) arrives stamped with the
     largest time_boot_ms THEN it does not count as an answer (else every later tick would count as
-    answered and the loop would never wait again) nor as a stream; the next valid setpoint does."""
+    answered and the loop would never wait again) nor as a stream; neither does one for another component
+    (ignored, as PX4); the next valid setpoint does."""
     conn, port = mav_client()
     stub = stub_inprocess(port, "--lockstep", "--speed", "4")
     assert conn.wait_heartbeat(timeout=10) is not None
@@ -433,9 +434,10 @@ def test_lockstep_a_dropped_setpoint_answers_no_tick(stub_inprocess, mav_client,
     conn.mav.set_attitude_target_send(0xFFFFFFFF, 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, float("nan"))
     assert mav.wait_until(lambda: v.setpoints_received >= 1, 10)
     assert v.last_setpoint_ms == -1 and v.last_setpoint_wall_s is None
+    conn.mav.set_attitude_target_send(5678, 1, 5, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.5)  # another component's
     conn.mav.set_attitude_target_send(1234, 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.5)
     assert mav.wait_until(lambda: v.setpoints_received >= 2, 10)
-    assert v.last_setpoint_ms == 1234
+    assert v.last_setpoint_ms == 1234 and v.setpoints_received == 2
 
 
 # --- process lifecycle ------------------------------------------------------------------------------------
