@@ -283,6 +283,9 @@ def test_kill_stops_motors_in_flight(stub_inprocess, mav_client, mav):
     assert mav.command(conn, 400, 0, 21196).result == mavlink2.MAV_RESULT_ACCEPTED
     hb = mav.recv(conn, "HEARTBEAT", 5, lambda m: not m.base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
     assert hb is not None and stub.vehicle.autopilot.killed
+    # the motors really stop: the vehicle falls (NED vz > 0) although setpoints keep coming
+    falling = mav.recv(conn, "LOCAL_POSITION_NED", 10, lambda m: stream_setpoints(conn, 1, 0.6) or m.vz > 1.0)
+    assert falling is not None and not stub.vehicle.autopilot.armed
 
 
 # --- signing --------------------------------------------------------------------------------------------
