@@ -31,6 +31,7 @@ from scipy.integrate import quad
 from scipy.interpolate import CubicSpline, make_interp_spline
 
 from offboard.planner import METHODS, PlanError, plan
+from tests.planner.monomial_qp import MonomialQP
 
 ZERO = [0.0, 0.0, 0.0]
 DERIVATIVE_KEYS = {"position": 0, "velocity": 1, "acceleration": 2, "jerk": 3, "snap": 4}
@@ -681,50 +682,17 @@ def test_unknown_method_is_refused_before_planning():
 
 
 def _cvxopt_velocity_bounded_axis(spec: dict, axis: int, degree: int, bound: float, samples: int = 12):
-    """The inequality QP of §III-B-2 for one axis, written here in monomials of tau per segment
-    and solved by cvxopt: min snap integral, pins, continuity up to jerk, |r'_axis| <= bound at
+    """The inequality QP of §III-B-2 for one axis, written in monomials of tau (MonomialQP) and
+    solved by cvxopt: min snap integral, pins, continuity up to jerk, |r'_axis| <= bound at
     `samples` points of each segment. Returns (status, cost, coeffs (n, degree + 1) in tau)."""
-    from cvxopt import matrix, solvers
-
-    wps = spec["waypoints"]
-    T = np.diff([w["t"] for w in wps])
-    n, nv = T.size, degree + 1
-    N = n * nv
-    fact = lambda j, k: math.factorial(j) / math.factorial(j - k)
-
-    def row(seg, k, tau):
-        r = np.zeros(N)
-        for j in range(k, nv):
-            r[seg * nv + j] = fact(j, k) * tau ** (j - k) / T[seg] ** k
-        return r
-
-    P = np.zeros((N, N))
-    for i in range(n):
-        for a in range(4, nv):
-            for b in range(4, nv):
-                P[i * nv + a, i * nv + b] = fact(a, 4) * fact(b, 4) / (a + b - 7) / T[i] ** 7
-    pins = {(i, k): float(v[axis]) for i, k, v in pinned(spec)}
-    A, b = [], []
-    for (i, k), v in pins.items():
-        for seg, tau in ((i - 1, 1.0), (i, 0.0)):
-            if 0 <= seg < n:
-                A.append(row(seg, k, tau))
-                b.append(v)
-    for i in range(1, n):
-        for k in range(4):
-            if (i, k) not in pins:
-                A.append(row(i - 1, k, 1.0) - row(i, k, 0.0))
-                b.append(0.0)
+    qp = MonomialQP(spec, axis, degree)
     G, h = [], []
-    for i in range(n):
+    for i in range(qp.n):
         for tau in np.linspace(0.0, 1.0, samples):
-            r = row(i, 1, tau)
+            r = qp.row(i, 1, tau)
             G += [r, -r]
             h += [bound, bound]
-    solvers.options["show_progress"] = False
-    sol = solvers.qp(matrix(2 * P), matrix(np.zeros(N)), matrix(np.array(G)), matrix(np.array(h)), matrix(np.array(A)), matrix(np.array(b)))
-    x = np.array(sol["x"]).ravel()
-    return sol["status"], float(x @ P @ x), x.reshape(n, nv)
+    return qp.solve(G, h)
 
 
 def _axis_cost(traj, axis: int) -> float:

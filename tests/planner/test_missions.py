@@ -26,6 +26,7 @@ from offboard.planner import METHODS, PlanError, plan
 from offboard.planner.feasibility import check_feasibility
 from offboard.planner.missions import grasp, perch, plan_mission
 from offboard.types import FlatOutput
+from tests.planner.monomial_qp import MonomialQP
 
 VEHICLE = load_vehicle("hummingbird")
 
@@ -179,48 +180,14 @@ def test_osqp_perch_imposes_eps_at_its_samples():
 
 
 def _cvxopt_z_with_thrust_floor(spec: dict, degree: int, samples: int = 12):
-    """The z problem of a vertical perch with u1 >= eps, written here: min snap integral in
-    monomials of tau per segment, pins, continuity up to jerk, and m (r''_z + g) >= eps at
+    """The z problem of a vertical perch with u1 >= eps, written in monomials of tau
+    (MonomialQP): min snap integral, pins, continuity up to jerk, and m (r''_z + g) >= eps at
     `samples` points per segment (on a vertical line u1 = m (r''_z + g)); solved by cvxopt.
     Returns (status, cost, coeffs (n, degree + 1))."""
-    from cvxopt import matrix, solvers
-
-    wps = spec["waypoints"]
-    T = np.diff([w["t"] for w in wps])
-    n, nv = T.size, degree + 1
-    N = n * nv
-    fact = lambda j, k: math.factorial(j) / math.factorial(j - k)
-
-    def row(seg, k, tau):
-        r = np.zeros(N)
-        for j in range(k, nv):
-            r[seg * nv + j] = fact(j, k) * tau ** (j - k) / T[seg] ** k
-        return r
-
-    P = np.zeros((N, N))
-    for i in range(n):
-        for a in range(4, nv):
-            for b in range(4, nv):
-                P[i * nv + a, i * nv + b] = fact(a, 4) * fact(b, 4) / (a + b - 7) / T[i] ** 7
-    keys = ("position", "velocity", "acceleration", "jerk")
-    A, b = [], []
-    for i, w in enumerate(wps):
-        for k, key in enumerate(keys):
-            for seg, tau in ((i - 1, 1.0), (i, 0.0)):
-                if key in w and 0 <= seg < n:
-                    A.append(row(seg, k, tau))
-                    b.append(float(w[key][2]))
-    G, h = [], []
+    qp = MonomialQP(spec, 2, degree)
     floor = VEHICLE.thrust_min_n / VEHICLE.mass_kg - VEHICLE.gravity_m_s2
-    for i in range(n):
-        for tau in np.linspace(0.0, 1.0, samples):
-            G.append(-row(i, 2, tau))
-            h.append(-floor)
-    solvers.options["show_progress"] = False
-    scale = 1.0 / np.max(np.abs(P))  # same minimizer; keeps cvxopt's stopping tests meaningful
-    sol = solvers.qp(matrix(2 * scale * P), matrix(np.zeros(N)), matrix(np.array(G)), matrix(np.array(h)), matrix(np.array(A)), matrix(np.array(b)))
-    x = np.array(sol["x"]).ravel()
-    return sol["status"], float(x @ P @ x), x.reshape(n, nv)
+    G = [-qp.row(i, 2, tau) for i in range(qp.n) for tau in np.linspace(0.0, 1.0, samples)]
+    return qp.solve(G, [-floor] * len(G))
 
 
 @pytest.mark.parametrize("order", [9, 11])
