@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from offboard.planner.euler_lagrange import solve_hermite_coefficients, solve_segment
+from offboard.planner.euler_lagrange import solve_chain
 from offboard.planner.qp import QPError, build_equality_qp, solve_equality_qp
 from offboard.planner.spec import PlanError, PlanningProblem, check_well_posed, parse_spec
 from offboard.planner.trajectory import Derivative, Segment, Trajectory, Vertex
@@ -92,16 +92,10 @@ def solve(problem: PlanningProblem, method: str) -> Trajectory:
 
 def _closed_form(problem: PlanningProblem) -> Trajectory:
     durations = problem.durations_s
-    mask, values = problem.pin_mask(4), problem.pin_values(4)
-    if problem.fully_pinned_segment:
-        # eq. (33) directly: one segment, full boundary conditions.
-        pos = solve_segment(float(durations[0]), values[0], values[1])[None]
-    else:
-        pos = solve_hermite_coefficients(durations, values, problem.cached("hermite-position", mask))
+    pos = solve_chain(durations, problem.position_pins, problem.hermite_structure("position"))[0]
     yaw = problem.constant_yaw_coeffs
     if yaw is None:
-        ymask, yvalues = problem.yaw_pins()
-        yaw = solve_hermite_coefficients(durations, yvalues, problem.cached("hermite-yaw", ymask))[..., 0]
+        yaw = solve_chain(durations, problem.yaw_pins()[1], problem.hermite_structure("yaw"))[0][..., 0]
     return Trajectory(problem.times_s, pos, yaw, method="euler-lagrange")
 
 

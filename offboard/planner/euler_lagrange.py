@@ -15,18 +15,28 @@ The result is the same trajectory the equality QP (eq. 34-37) finds at any
 order >= 7, since between fixed endpoints the QP's optimum is again the
 Euler-Lagrange polynomial.
 
-Pure math, no I/O. Everything is vectorized; :func:`solve_segments_batch` solves
-many independent single segments in one call.
+Pure math, no I/O. :func:`solve_chain`, the hot path, is compiled with numba:
+a solve is a few dozen small loops, where numpy's per-call overhead (about
+0.5-1 us a call on this machine) alone cost 20-40 us. :func:`solve_segments_batch`
+solves many independent single segments in one vectorized numpy call.
 """
 
 from __future__ import annotations
 
+import numba
 import numpy as np
-from scipy.linalg.lapack import dposv as _dposv
 
 from offboard.planner.polynomial import cost_matrix, hermite_cost_matrix, hermite_matrix_inverse
 
-__all__ = ["solve_segment", "solve_segments_batch", "solve_hermite", "HermiteStructure", "segment_costs", "solve_hermite_coefficients", "hermite_coefficients", "hermite_cost_gradient"]
+__all__ = [
+    "solve_chain",
+    "solve_hermite",
+    "solve_segments_batch",
+    "HermiteStructure",
+    "segment_costs",
+    "hermite_coefficients",
+    "hermite_cost_gradient",
+]
 
 _POW = {r: np.arange(r, dtype=float) for r in (2, 4)}
 _POW2 = {r: np.concatenate([p, p]) for r, p in _POW.items()}
@@ -38,22 +48,6 @@ def _scales(durations_s: np.ndarray, r: int) -> np.ndarray:
     return np.concatenate([p, p], axis=1)
 
 
-def solve_segment(duration_s: float, start: np.ndarray, end: np.ndarray) -> np.ndarray:
-    """Coefficients of one 7th-order (or cubic) segment from full boundary conditions (eq. 33).
-
-    Args:
-        duration_s: T, s.
-        start, end: (r, m) derivatives 0..r-1 at the start and end in real time units
-            (r = 4: position..jerk of m axes, m; r = 2: yaw and yaw rate).
-
-    Returns:
-        (2r, m) monomial coefficients in normalized time tau = t / T.
-    """
-    r = start.shape[0]
-    s = duration_s ** _POW2[r]
-    return hermite_matrix_inverse(r) @ (np.concatenate((start, end)) * s[:, None])
-
-
 def solve_segments_batch(durations_s: np.ndarray, start: np.ndarray, end: np.ndarray) -> np.ndarray:
     """Many independent segments at once: (N,) durations, (N, r, m) boundary values -> (N, 2r, m)."""
     r = start.shape[1]
@@ -63,18 +57,20 @@ def solve_segments_batch(durations_s: np.ndarray, start: np.ndarray, end: np.nda
 
 
 class HermiteStructure:
-    """Index bookkeeping of :func:`solve_hermite` for one pin pattern, built once.
+    """Index bookkeeping of the closed form for one pin pattern, built once.
 
     The global unknowns are the node derivatives, flattened node-major
-    (``i * r + k``). Segment i's cost matrix (2r x 2r) covers unknowns
-    ``i r .. i r + 2r - 1``; its entries are scattered straight into the two
-    blocks the solve needs, ``K_ff`` (free x free) and ``K_fp`` (free x pinned),
-    with precomputed flat indices (one ``bincount`` each), so no full K is built.
+    (``i * r + k``); segment i covers unknowns ``i r .. i r + 2r - 1``.
+    ``in_free`` numbers the free ones (what :func:`solve_chain` solves for).
+    The flat indices ``sel_*``/``idx_*`` scatter the entries of every segment's
+    cost matrix straight into the blocks ``K_ff`` (free x free) and ``K_fp``
+    (free x pinned) with one ``bincount``; the OSQP method builds its cost so.
     """
 
     def __init__(self, mask: np.ndarray) -> None:
         n_nodes, r = mask.shape
         n = n_nodes - 1
+        w = 2 * r  # unknowns per segment
         pinned = mask.ravel()
         self.r = r
         self.free = np.flatnonzero(~pinned)
@@ -86,32 +82,144 @@ class HermiteStructure:
         in_fixed[self.fixed] = np.arange(self.n_fixed)
         self.in_free = in_free  # global unknown -> its index among the free ones, or -1
         seg = np.arange(n)[:, None, None] * r
-        a = np.arange(2 * r)
-        gi = np.broadcast_to(seg + a[None, :, None], (n, 2 * r, 2 * r))
-        gj = np.broadcast_to(seg + a[None, None, :], (n, 2 * r, 2 * r))
+        a = np.arange(w)
+        gi = np.broadcast_to(seg + a[None, :, None], (n, w, w))
+        gj = np.broadcast_to(seg + a[None, None, :], (n, w, w))
         fi, fj, pj = in_free[gi].ravel(), in_free[gj].ravel(), in_fixed[gj].ravel()
         ff = (fi >= 0) & (fj >= 0)
         fp = (fi >= 0) & (pj >= 0)
         self.sel_ff, self.idx_ff = np.flatnonzero(ff), fi[ff] * self.n_free + fj[ff]
         self.sel_fp, self.idx_fp = np.flatnonzero(fp), fi[fp] * self.n_fixed + pj[fp]
         self.size_ff, self.size_fp = self.n_free * self.n_free, self.n_free * self.n_fixed
-        # Both blocks from one gather and one bincount: K_fp's entries follow K_ff's.
-        self.sel_k = np.concatenate([self.sel_ff, self.sel_fp])
-        self.idx_k = np.concatenate([self.idx_ff, self.size_ff + self.idx_fp])
         # Segment i's endpoint unknowns [node i derivs, node i+1 derivs] as one gather.
         self.endpoints = np.arange(n)[:, None] * r + a[None, :]
+        # Segment cost T^(1-2r) (s d)^T H0 (s d) = (s~ d)^T H0 (s~ d), s~_k = T^(k + 1/2 - r).
         self.exponent_sw = _POW2[r] + 0.5 - r
-        self._bound: tuple | None = None
+        self.n_segments = n
+        self.kernel_matrices = _KERNEL_MATRICES[r]
 
-    def bind(self, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(-pinned values (n_fixed, m), node template with them filled in), memoized
-        for the last ``values`` array seen (a problem's pins do not change)."""
-        if self._bound is None or self._bound[0] is not values:
-            x = values.reshape(-1, values.shape[2])
-            template = np.zeros_like(x)
-            template[self.fixed] = x[self.fixed]
-            self._bound = (values, -x[self.fixed], template)
-        return self._bound[1], self._bound[2]
+
+# [H0, A^-1] of each continuity order r, stacked: one argument of the compiled kernel.
+_KERNEL_MATRICES = {r: np.stack([hermite_cost_matrix(r), hermite_matrix_inverse(r)]) for r in (2, 4)}
+
+
+def solve_chain(
+    durations_s: np.ndarray, values: np.ndarray, structure: HermiteStructure, with_nodes: bool = False
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """The optimal chain: (coefficients (n, 2r, m) in tau, every node derivative (n + 1, r, m)).
+
+    Args:
+        durations_s: (n,) segment durations T_i, s.
+        values: (n + 1, >= r, m) pinned values in real units, C-contiguous (the first r
+            derivative orders are read; ignored where free).
+        structure: the pin pattern's :class:`HermiteStructure`.
+        with_nodes: also return the node derivatives (else None in their place).
+
+    Raises:
+        numpy.linalg.LinAlgError: ``K_ff`` is not positive definite, i.e. the pins
+            do not determine the optimum (the caller checks well-posedness first,
+            :func:`offboard.planner.spec.check_well_posed`).
+    """
+    n, r, m = structure.n_segments, structure.r, values.shape[2]
+    coeffs = np.empty((n, 2 * r, m))
+    nodes = np.empty((n + 1, r, m)) if with_nodes else _NO_NODES
+    # Outputs allocated here and a bool returned: numba boxes returned arrays slowly.
+    if not _chain_kernel(durations_s, values, structure.in_free, structure.kernel_matrices, coeffs, nodes):
+        raise np.linalg.LinAlgError("K_ff is not positive definite: the pins leave the optimum undetermined")
+    return coeffs, nodes if with_nodes else None
+
+
+_NO_NODES = np.empty((0, 0, 0))
+
+
+@numba.njit(cache=True, nogil=True)
+def _chain_kernel(T, values, in_free, mats, coeffs, nodes):  # pragma: no cover (compiled)
+    """Compiled body of :func:`solve_chain` (numba: a few microseconds where numpy's
+    per-call overhead alone was 20-40 us). Loops over the 2r x 2r segment blocks only.
+
+    1. ``K_ff d_f = -K_fp d_p`` assembled segment by segment from H0 and s~ (above);
+    2. Cholesky ``K_ff = L L^T`` in place and two triangular solves. No diagonal
+       scaling is needed: Cholesky's accuracy is that of the best-scaled matrix
+       whatever the scaling (van der Sluis; Demmel 1989), which the mixed-duration
+       test (0.05 s between 4 s segments, entries spanning 1e13) confirms;
+    3. each segment's coefficients ``A^-1 (s * [d_i, d_i+1])``, s_k = T^k.
+    Fills ``coeffs`` and, unless it is empty, ``nodes``; returns False when K_ff is not positive definite.
+    """
+    h0, ainv = mats[0], mats[1]
+    n, m = T.shape[0], values.shape[2]
+    w = h0.shape[0]
+    r = w // 2
+    n_free = 0
+    for f in in_free:
+        n_free = max(n_free, f + 1)
+    K = np.zeros((n_free, n_free))
+    b = np.zeros((n_free, m))
+    s = np.empty(w)
+    for i in range(n):
+        t = T[i]
+        p = 1.0 / np.sqrt(t) ** (w - 1)  # s~_k = T^(k + 1/2 - r)
+        for k in range(r):
+            s[k] = p
+            s[k + r] = p
+            p *= t
+        for j in range(w):
+            fj = in_free[i * r + j]
+            if fj < 0:
+                continue
+            for l in range(w):
+                v = h0[j, l] * s[j] * s[l]
+                q = i * r + l
+                fl = in_free[q]
+                if fl >= 0:
+                    K[fj, fl] += v
+                else:
+                    for a in range(m):
+                        b[fj, a] -= v * values[q // r, q % r, a]
+    for j in range(n_free):  # Cholesky, L in the lower triangle of K
+        d = K[j, j]
+        for k in range(j):
+            d -= K[j, k] * K[j, k]
+        if not d > 0.0:
+            return False
+        d = np.sqrt(d)
+        K[j, j] = d
+        for i in range(j + 1, n_free):
+            acc = K[i, j]
+            for k in range(j):
+                acc -= K[i, k] * K[j, k]
+            K[i, j] = acc / d
+    for a in range(m):  # L y = b, then L^T x = y, in place in b
+        for i in range(n_free):
+            acc = b[i, a]
+            for k in range(i):
+                acc -= K[i, k] * b[k, a]
+            b[i, a] = acc / K[i, i]
+        for i in range(n_free - 1, -1, -1):
+            acc = b[i, a]
+            for k in range(i + 1, n_free):
+                acc -= K[k, i] * b[k, a]
+            b[i, a] = acc / K[i, i]
+    coeffs[:] = 0.0
+    for i in range(n):
+        t = T[i]
+        p = 1.0
+        for k in range(r):  # s_k = T^k, real -> tau units
+            s[k] = p
+            s[k + r] = p
+            p *= t
+        for k in range(w):
+            q = i * r + k
+            f = in_free[q]
+            for a in range(m):
+                d = b[f, a] if f >= 0 else values[q // r, q % r, a]  # node derivative, real units
+                for j in range(w):
+                    coeffs[i, j, a] += ainv[j, k] * s[k] * d
+    if nodes.shape[0] > 0:
+        for q in range((n + 1) * r):
+            f = in_free[q]
+            for a in range(m):
+                nodes[q // r, q % r, a] = b[f, a] if f >= 0 else values[q // r, q % r, a]
+    return True
 
 
 def solve_hermite(
@@ -134,42 +242,12 @@ def solve_hermite(
             do not determine the optimum (the caller checks well-posedness first,
             :func:`offboard.planner.spec.check_well_posed`).
     """
-    return _solve(durations_s, values, structure or HermiteStructure(mask))[1]
-
-
-def _solve(durations_s: np.ndarray, values: np.ndarray, st: HermiteStructure) -> tuple[np.ndarray, np.ndarray]:
-    """(coefficients (n, 2r, m), nodes (n + 1, r, m)); the hot path of the closed form."""
-    r = st.r
-    T = durations_s[:, None]
-    if st.n_free == 0:
-        full = values.reshape(-1, values.shape[2])
-    else:
-        neg_fixed, template = st.bind(values)
-        # Segment cost T^(1-2r) (s d)^T H0 (s d) = (s~ d)^T H0 (s~ d), s~_k = T^(k + 1/2 - r).
-        sw = T ** st.exponent_sw
-        M = (hermite_cost_matrix(r) * (sw[:, :, None] * sw[:, None, :])).ravel()
-        K = np.bincount(st.idx_k, M[st.sel_k], st.size_ff + st.size_fp)
-        K_ff = K[: st.size_ff].reshape(st.n_free, st.n_free)
-        K_fp = K[st.size_ff :].reshape(st.n_free, st.n_fixed)
-        # K_ff is symmetric positive definite (well-posed problem): Cholesky, LAPACK dposv,
-        # after a symmetric diagonal scaling to unit diagonal: with short and long segments
-        # mixed, entries span T^-7 (and derivative orders T^k), and unscaled the solve
-        # would lose digits.
-        d = 1.0 / np.sqrt(K_ff.diagonal())
-        _, y, info = _dposv(K_ff * np.outer(d, d), (K_fp @ neg_fixed) * d[:, None], overwrite_a=True, overwrite_b=True)
-        if info != 0:
-            raise np.linalg.LinAlgError("K_ff is not positive definite: the pins leave the optimum undetermined")
-        full = template.copy()
-        full[st.free] = y * d[:, None]
-    e = full[st.endpoints] * (T ** _POW2[r])[:, :, None]
-    return hermite_matrix_inverse(r) @ e, full.reshape(values.shape)
-
-
-def solve_hermite_coefficients(
-    durations_s: np.ndarray, values: np.ndarray, structure: HermiteStructure
-) -> np.ndarray:
-    """(n, 2r, m) monomial coefficients in tau of the optimal chain (see :func:`solve_hermite`)."""
-    return _solve(durations_s, values, structure)[0]
+    # The compiled kernel is specialized on array types: hand it the types the planner's own
+    # callers use (C-contiguous float64 durations, read-only pins), so no second compile.
+    values = np.array(values, dtype=float, order="C")
+    values.setflags(write=False)
+    durations = np.ascontiguousarray(durations_s, dtype=float)
+    return solve_chain(durations, values, structure or HermiteStructure(mask), True)[1]
 
 
 def segment_costs(durations_s: np.ndarray, nodes: np.ndarray) -> np.ndarray:

@@ -164,6 +164,21 @@ class PlanningProblem:
             raise PlanError("waypoints: times are not all given; allocate them first")
         return self._durations
 
+    def hermite_structure(self, which: str):
+        """The closed form's :class:`~offboard.planner.euler_lagrange.HermiteStructure` of the
+        ``"position"`` (orders 0..3) or ``"yaw"`` (orders 0..1) pins, built once."""
+        st = self._cache.get(which)
+        if st is None:
+            from offboard.planner.euler_lagrange import HermiteStructure
+
+            st = self._cache[which] = HermiteStructure(self._pins[0][:, :4] if which == "position" else self._pins[2])
+        return st
+
+    @property
+    def position_pins(self) -> np.ndarray:
+        """(n_vertices, 5, 3) pinned position derivatives 0..4, real units (0 where free); read-only."""
+        return self._pins[1]
+
     def cached(self, key: str, mask: np.ndarray):
         """Solver bookkeeping for a pin pattern (index arrays), built once per problem."""
         st = self._cache.get(key)

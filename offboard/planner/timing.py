@@ -27,7 +27,7 @@ import numpy as np
 import scipy.optimize
 
 from offboard.config import VehicleParams
-from offboard.planner.euler_lagrange import hermite_cost_gradient, segment_costs, solve_hermite
+from offboard.planner.euler_lagrange import hermite_cost_gradient, segment_costs, solve_chain
 from offboard.planner.spec import InfeasibleError, PlanError, PlanningProblem
 from offboard.planner.trajectory import Trajectory
 
@@ -46,10 +46,8 @@ def cost_and_gradient(problem: PlanningProblem, durations_s: np.ndarray) -> tupl
     Returns:
         (J, dJ/dT): J in the units of eq. (29) plus eq. (30); dJ/dT (n,) per second.
     """
-    mask, values = problem.pin_mask(4), problem.pin_values(4)
-    ymask, yvalues = problem.yaw_pins()
-    nodes = solve_hermite(durations_s, mask, values, problem.cached("hermite-position", mask))
-    ynodes = solve_hermite(durations_s, ymask, yvalues, problem.cached("hermite-yaw", ymask))
+    nodes = solve_chain(durations_s, problem.position_pins, problem.hermite_structure("position"), True)[1]
+    ynodes = solve_chain(durations_s, problem.yaw_pins()[1], problem.hermite_structure("yaw"), True)[1]
     cost = segment_costs(durations_s, nodes).sum() + segment_costs(durations_s, ynodes).sum()
     grad = hermite_cost_gradient(durations_s, nodes) + hermite_cost_gradient(durations_s, ynodes)
     return float(cost), grad
