@@ -344,15 +344,30 @@ class Allocator:
         """Rotor speed commands (rad/s, (4,), mixer order) for thrust u1 (N) and moments
         [u2, u3, u4] (N m, FLU), within ``[w_min, w_max]`` (``rotor_speed_max_rad_s``
         overrides w_max, e.g. with a sagging battery)."""
-        c_t, c_r, c_p, c_y = self._cols
-        u2, u3, u4 = (float(m) for m in moments_flu_n_m)
+        return np.array(self.allocate_list(thrust_n, moments_flu_n_m, rotor_speed_max_rad_s))
+
+    def allocate_list(
+        self,
+        thrust_n: float,
+        moments_flu_n_m,
+        rotor_speed_max_rad_s: float | None = None,
+    ) -> list[float]:
+        """:meth:`allocate` as a list of 4 floats (the simulator's per-step path: no array)."""
+        (t1, t2, t3, t4), (r1, r2, r3, r4), (p1, p2, p3, p4), (y1, y2, y3, y4) = self._cols
+        u2, u3, u4 = moments_flu_n_m
         u1 = float(thrust_n)
+        u2, u3, u4 = float(u2), float(u3), float(u4)
         w_max = self._w_max if rotor_speed_max_rad_s is None else float(rotor_speed_max_rad_s)
         lo, hi = self._w_min**2, w_max**2
-        # Fast path: the whole wrench is reachable, so nothing needs to give.
-        sp = [u1 * t + u2 * r + u3 * p + u4 * y for t, r, p, y in zip(c_t, c_r, c_p, c_y)]
-        if lo <= min(sp) and max(sp) <= hi:
-            return np.array([math.sqrt(a) for a in sp])
+        # Fast path: the whole wrench is reachable, so nothing needs to give (written out per rotor:
+        # zip and comprehensions cost more than the 16 multiply-adds here).
+        a1 = u1 * t1 + u2 * r1 + u3 * p1 + u4 * y1
+        a2 = u1 * t2 + u2 * r2 + u3 * p2 + u4 * y2
+        a3 = u1 * t3 + u2 * r3 + u3 * p3 + u4 * y3
+        a4 = u1 * t4 + u2 * r4 + u3 * p4 + u4 * y4
+        if lo <= a1 <= hi and lo <= a2 <= hi and lo <= a3 <= hi and lo <= a4 <= hi:
+            return [math.sqrt(a1), math.sqrt(a2), math.sqrt(a3), math.sqrt(a4)]
+        c_t, c_r, c_p, c_y = self._cols
         sp = [u1 * t + u2 * r + u3 * p for t, r, p in zip(c_t, c_r, c_p)]
         sp = self._desaturate(sp, c_t, lo, hi)
         sp = self._desaturate(sp, c_r, lo, hi)
@@ -360,7 +375,7 @@ class Allocator:
         sp = [a + u4 * y for a, y in zip(sp, c_y)]
         sp = self._desaturate(sp, c_y, lo, hi + (hi - lo) * self._headroom)
         sp = self._desaturate(sp, c_t, lo, hi, reduce_only=True)
-        return np.sqrt(np.clip(np.array(sp), lo, hi))
+        return [math.sqrt(lo if a < lo else (hi if a > hi else a)) for a in sp]
 
 
 # --------------------------------------------------------------------------------------
@@ -631,6 +646,156 @@ def _rk4(s, h, ua, ub, uc, ext, P, pend):
     return [a + h6 * (b + 2.0 * (c + d) + e) for a, b, c, d, e in zip(s, k1, k2, k3, k4)]
 
 
+def _rk4_rigid(s, h, ua, ub, uc, ext, P):
+    """:func:`_rk4` for the rigid body alone (13 floats, no pendulum), with the four stages of
+    :func:`_deriv` written out.
+
+    The same arithmetic in the same order as ``_rk4(s, h, ua, ub, uc, ext, P, None)``, so the result
+    is identical to the last bit (``tests/sitl/test_physics.py`` checks it); written out because in
+    CPython the four calls, the unpacking of ``P`` and ``ext`` per stage and the 13-element stage
+    tuples cost about as much as the arithmetic.
+    """
+    (
+        inv_m, g,
+        j00, j01, j02, j10, j11, j12, j20, j21, j22,
+        i00, i01, i02, i10, i11, i12, i20, i21, i22,
+    ) = P
+    efx, efy, efz, etx, ety, etz = ext
+    px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = s
+    h2 = 0.5 * h
+
+    # stage 1: at s, rotor terms ua
+    bfz, tx, ty, tz = ua
+    ax1 = ((2.0 * (qx * qz + qw * qy)) * bfz + efx) * inv_m
+    ay1 = ((2.0 * (qy * qz - qw * qx)) * bfz + efy) * inv_m
+    az1 = ((1.0 - 2.0 * (qx * qx + qy * qy)) * bfz + efz) * inv_m - g
+    tx += etx
+    ty += ety
+    tz += etz
+    jwx = j00 * wx + j01 * wy + j02 * wz
+    jwy = j10 * wx + j11 * wy + j12 * wz
+    jwz = j20 * wx + j21 * wy + j22 * wz
+    mx = tx - (wy * jwz - wz * jwy)
+    my = ty - (wz * jwx - wx * jwz)
+    mz = tz - (wx * jwy - wy * jwx)
+    dwx1 = i00 * mx + i01 * my + i02 * mz
+    dwy1 = i10 * mx + i11 * my + i12 * mz
+    dwz1 = i20 * mx + i21 * my + i22 * mz
+    dqw1 = -0.5 * (qx * wx + qy * wy + qz * wz)
+    dqx1 = 0.5 * (qw * wx + qy * wz - qz * wy)
+    dqy1 = 0.5 * (qw * wy - qx * wz + qz * wx)
+    dqz1 = 0.5 * (qw * wz + qx * wy - qy * wx)
+
+    # stage 2: at s + h/2 k1, rotor terms ub
+    vx2 = vx + h2 * ax1
+    vy2 = vy + h2 * ay1
+    vz2 = vz + h2 * az1
+    qw_ = qw + h2 * dqw1
+    qx_ = qx + h2 * dqx1
+    qy_ = qy + h2 * dqy1
+    qz_ = qz + h2 * dqz1
+    wx_ = wx + h2 * dwx1
+    wy_ = wy + h2 * dwy1
+    wz_ = wz + h2 * dwz1
+    bfz, tx, ty, tz = ub
+    ax2 = ((2.0 * (qx_ * qz_ + qw_ * qy_)) * bfz + efx) * inv_m
+    ay2 = ((2.0 * (qy_ * qz_ - qw_ * qx_)) * bfz + efy) * inv_m
+    az2 = ((1.0 - 2.0 * (qx_ * qx_ + qy_ * qy_)) * bfz + efz) * inv_m - g
+    tx += etx
+    ty += ety
+    tz += etz
+    jwx = j00 * wx_ + j01 * wy_ + j02 * wz_
+    jwy = j10 * wx_ + j11 * wy_ + j12 * wz_
+    jwz = j20 * wx_ + j21 * wy_ + j22 * wz_
+    mx = tx - (wy_ * jwz - wz_ * jwy)
+    my = ty - (wz_ * jwx - wx_ * jwz)
+    mz = tz - (wx_ * jwy - wy_ * jwx)
+    dwx2 = i00 * mx + i01 * my + i02 * mz
+    dwy2 = i10 * mx + i11 * my + i12 * mz
+    dwz2 = i20 * mx + i21 * my + i22 * mz
+    dqw2 = -0.5 * (qx_ * wx_ + qy_ * wy_ + qz_ * wz_)
+    dqx2 = 0.5 * (qw_ * wx_ + qy_ * wz_ - qz_ * wy_)
+    dqy2 = 0.5 * (qw_ * wy_ - qx_ * wz_ + qz_ * wx_)
+    dqz2 = 0.5 * (qw_ * wz_ + qx_ * wy_ - qy_ * wx_)
+
+    # stage 3: at s + h/2 k2, rotor terms ub (tx, ty, tz already carry the external torque)
+    vx3 = vx + h2 * ax2
+    vy3 = vy + h2 * ay2
+    vz3 = vz + h2 * az2
+    qw_ = qw + h2 * dqw2
+    qx_ = qx + h2 * dqx2
+    qy_ = qy + h2 * dqy2
+    qz_ = qz + h2 * dqz2
+    wx_ = wx + h2 * dwx2
+    wy_ = wy + h2 * dwy2
+    wz_ = wz + h2 * dwz2
+    ax3 = ((2.0 * (qx_ * qz_ + qw_ * qy_)) * bfz + efx) * inv_m
+    ay3 = ((2.0 * (qy_ * qz_ - qw_ * qx_)) * bfz + efy) * inv_m
+    az3 = ((1.0 - 2.0 * (qx_ * qx_ + qy_ * qy_)) * bfz + efz) * inv_m - g
+    jwx = j00 * wx_ + j01 * wy_ + j02 * wz_
+    jwy = j10 * wx_ + j11 * wy_ + j12 * wz_
+    jwz = j20 * wx_ + j21 * wy_ + j22 * wz_
+    mx = tx - (wy_ * jwz - wz_ * jwy)
+    my = ty - (wz_ * jwx - wx_ * jwz)
+    mz = tz - (wx_ * jwy - wy_ * jwx)
+    dwx3 = i00 * mx + i01 * my + i02 * mz
+    dwy3 = i10 * mx + i11 * my + i12 * mz
+    dwz3 = i20 * mx + i21 * my + i22 * mz
+    dqw3 = -0.5 * (qx_ * wx_ + qy_ * wy_ + qz_ * wz_)
+    dqx3 = 0.5 * (qw_ * wx_ + qy_ * wz_ - qz_ * wy_)
+    dqy3 = 0.5 * (qw_ * wy_ - qx_ * wz_ + qz_ * wx_)
+    dqz3 = 0.5 * (qw_ * wz_ + qx_ * wy_ - qy_ * wx_)
+
+    # stage 4: at s + h k3, rotor terms uc
+    vx4 = vx + h * ax3
+    vy4 = vy + h * ay3
+    vz4 = vz + h * az3
+    qw_ = qw + h * dqw3
+    qx_ = qx + h * dqx3
+    qy_ = qy + h * dqy3
+    qz_ = qz + h * dqz3
+    wx_ = wx + h * dwx3
+    wy_ = wy + h * dwy3
+    wz_ = wz + h * dwz3
+    bfz, tx, ty, tz = uc
+    ax4 = ((2.0 * (qx_ * qz_ + qw_ * qy_)) * bfz + efx) * inv_m
+    ay4 = ((2.0 * (qy_ * qz_ - qw_ * qx_)) * bfz + efy) * inv_m
+    az4 = ((1.0 - 2.0 * (qx_ * qx_ + qy_ * qy_)) * bfz + efz) * inv_m - g
+    tx += etx
+    ty += ety
+    tz += etz
+    jwx = j00 * wx_ + j01 * wy_ + j02 * wz_
+    jwy = j10 * wx_ + j11 * wy_ + j12 * wz_
+    jwz = j20 * wx_ + j21 * wy_ + j22 * wz_
+    mx = tx - (wy_ * jwz - wz_ * jwy)
+    my = ty - (wz_ * jwx - wx_ * jwz)
+    mz = tz - (wx_ * jwy - wy_ * jwx)
+    dwx4 = i00 * mx + i01 * my + i02 * mz
+    dwy4 = i10 * mx + i11 * my + i12 * mz
+    dwz4 = i20 * mx + i21 * my + i22 * mz
+    dqw4 = -0.5 * (qx_ * wx_ + qy_ * wy_ + qz_ * wz_)
+    dqx4 = 0.5 * (qw_ * wx_ + qy_ * wz_ - qz_ * wy_)
+    dqy4 = 0.5 * (qw_ * wy_ - qx_ * wz_ + qz_ * wx_)
+    dqz4 = 0.5 * (qw_ * wz_ + qx_ * wy_ - qy_ * wx_)
+
+    h6 = h / 6.0
+    return [
+        px + h6 * (vx + 2.0 * (vx2 + vx3) + vx4),
+        py + h6 * (vy + 2.0 * (vy2 + vy3) + vy4),
+        pz + h6 * (vz + 2.0 * (vz2 + vz3) + vz4),
+        vx + h6 * (ax1 + 2.0 * (ax2 + ax3) + ax4),
+        vy + h6 * (ay1 + 2.0 * (ay2 + ay3) + ay4),
+        vz + h6 * (az1 + 2.0 * (az2 + az3) + az4),
+        qw + h6 * (dqw1 + 2.0 * (dqw2 + dqw3) + dqw4),
+        qx + h6 * (dqx1 + 2.0 * (dqx2 + dqx3) + dqx4),
+        qy + h6 * (dqy1 + 2.0 * (dqy2 + dqy3) + dqy4),
+        qz + h6 * (dqz1 + 2.0 * (dqz2 + dqz3) + dqz4),
+        wx + h6 * (dwx1 + 2.0 * (dwx2 + dwx3) + dwx4),
+        wy + h6 * (dwy1 + 2.0 * (dwy2 + dwy3) + dwy4),
+        wz + h6 * (dwz1 + 2.0 * (dwz2 + dwz3) + dwz4),
+    ]
+
+
 def _rotmat(qw, qx, qy, qz):
     """R(q) as 9 floats, row-major."""
     xx, yy, zz = qx * qx, qy * qy, qz * qz
@@ -780,7 +945,12 @@ class Quadrotor:
         else:
             cmd = rotor_speed_cmd_rad_s
             fn = None
-            c = cmd.tolist() if type(cmd) is np.ndarray and cmd.ndim == 1 else np.asarray(cmd, dtype=float).reshape(-1).tolist()
+            if type(cmd) is list and len(cmd) == 4:  # the allocator's own output (step_wrench): no numpy round trip
+                c = [float(x) for x in cmd]
+            elif type(cmd) is np.ndarray and cmd.ndim == 1:
+                c = cmd.tolist()
+            else:
+                c = np.asarray(cmd, dtype=float).reshape(-1).tolist()
             if len(c) != 4:
                 raise ValueError(f"step: expected 4 rotor speeds, got {len(c)}")
             if not math.isfinite(c[0] + c[1] + c[2] + c[3]):
@@ -804,7 +974,7 @@ class Quadrotor:
     def step_wrench(self, dt_s: float, thrust_n: float, moments_flu_n_m) -> None:
         """Allocate thrust u1 (N) and moments [u2, u3, u4] (N m, FLU) to rotor speeds
         with :class:`Allocator` (present battery limit) and :meth:`step`."""
-        self.step(dt_s, self.allocate(thrust_n, moments_flu_n_m))
+        self.step(dt_s, self.allocator.allocate_list(thrust_n, moments_flu_n_m, self._w_max_eff))
 
     def allocate(self, thrust_n: float, moments_flu_n_m) -> np.ndarray:
         """Rotor speed commands (rad/s, (4,)) for a wrench, within the present speed limits."""
@@ -988,13 +1158,18 @@ class Quadrotor:
         r21 = 2.0 * (qy * qz + qw * qx)
         r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
         if not world.surfaces:
+            # the four hubs written out (the loop and its list cost more than the arithmetic)
             floor = world.floor_height_m
-            out = []
-            for hx, hy, hz in self._hubs:
-                h = pz + r20 * hx + r21 * hy + r22 * hz - floor
-                a = q4 / (h if h > h_min else h_min)
-                out.append(kf / (1.0 - a * a))
-            return tuple(out)
+            (x1, y1, z1), (x2, y2, z2), (x3, y3, z3), (x4, y4, z4) = self._hubs
+            h1 = pz + r20 * x1 + r21 * y1 + r22 * z1 - floor
+            h2 = pz + r20 * x2 + r21 * y2 + r22 * z2 - floor
+            h3 = pz + r20 * x3 + r21 * y3 + r22 * z3 - floor
+            h4 = pz + r20 * x4 + r21 * y4 + r22 * z4 - floor
+            a1 = q4 / (h1 if h1 > h_min else h_min)
+            a2 = q4 / (h2 if h2 > h_min else h_min)
+            a3 = q4 / (h3 if h3 > h_min else h_min)
+            a4 = q4 / (h4 if h4 > h_min else h_min)
+            return (kf / (1.0 - a1 * a1), kf / (1.0 - a2 * a2), kf / (1.0 - a3 * a3), kf / (1.0 - a4 * a4))
         r = _rotmat(qw, qx, qy, qz)
         px, py = s[0], s[1]
         out = []
@@ -1069,7 +1244,13 @@ class Quadrotor:
             cb = [0.0 if x <= 0.0 else (lo if x < lo else (hi if x > hi else x)) for x in rb]
             cc = [0.0 if x <= 0.0 else (lo if x < lo else (hi if x > hi else x)) for x in rc]
         else:
-            ca = cb = cc = [0.0 if x <= 0.0 else (lo if x < lo else (hi if x > hi else x)) for x in c]
+            c1, c2, c3, c4 = c  # written out: a comprehension is a function call in CPython 3.11
+            ca = cb = cc = [
+                0.0 if c1 <= 0.0 else (lo if c1 < lo else (hi if c1 > hi else c1)),
+                0.0 if c2 <= 0.0 else (lo if c2 < lo else (hi if c2 > hi else c2)),
+                0.0 if c3 <= 0.0 else (lo if c3 < lo else (hi if c3 > hi else c3)),
+                0.0 if c4 <= 0.0 else (lo if c4 < lo else (hi if c4 > hi else c4)),
+            ]
         if not self._lag_on:
             return ca, cb, cc
         hc, e1, e2 = self._lag_cache
@@ -1129,7 +1310,7 @@ class Quadrotor:
             self._pend_state = s1[13:19]
             s1 = s1[:13]
         else:
-            s1 = _rk4(s0, h, ua, ub, uc, ext, P, None)
+            s1 = _rk4_rigid(s0, h, ua, ub, uc, ext, P)
         n = math.sqrt(s1[6] * s1[6] + s1[7] * s1[7] + s1[8] * s1[8] + s1[9] * s1[9])
         s1[6] /= n
         s1[7] /= n

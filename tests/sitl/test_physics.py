@@ -749,3 +749,48 @@ def test_open_loop_flatness_rotor_speeds_track_a_smooth_trajectory_within_1_mm(s
         worst = max(worst, float(np.linalg.norm(quad.state.position_enu_m - ref[2 * (i + 1)])))
     assert worst < 1e-3
     np.testing.assert_allclose(quad.state.position_enu_m, [2.0, 1.0, 1.5], atol=1e-3)
+
+
+# ------------------------------------------------------------------ fast paths against their references
+
+
+def test_written_out_rigid_rk4_is_the_generic_rk4_to_the_last_bit():
+    """GIVEN random states, rotor terms, external wrenches and a full (non-diagonal) inertia
+    WHEN one step is taken with the written-out rigid-body RK4 and with the generic one (pendulum off)
+    THEN the results are identical, bit for bit (same arithmetic in the same order)."""
+    from sitl_stub.physics import _rk4, _rk4_rigid
+
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        s = rng.uniform(-3.0, 3.0, 13)
+        s[6:10] /= np.linalg.norm(s[6:10])
+        s = s.tolist()
+        h = float(rng.choice([1e-4, 1e-3, 2e-3]))
+        ua, ub, uc = (tuple(rng.uniform(-1.0, 6.0, 4).tolist()) for _ in range(3))
+        ext = tuple(rng.uniform(-0.2, 0.2, 6).tolist())
+        A = rng.uniform(-1e-3, 1e-3, (3, 3))
+        J = np.diag(rng.uniform(2e-3, 5e-3, 3)) + 0.2 * (A + A.T)
+        P = (1.0 / rng.uniform(0.3, 1.5), G, *J.reshape(-1).tolist(), *np.linalg.inv(J).reshape(-1).tolist())
+        assert _rk4_rigid(s, h, ua, ub, uc, ext, P) == _rk4(s, h, ua, ub, uc, ext, P, None)
+
+
+def test_allocate_list_inverts_the_mixer_in_range_and_stays_in_the_limits():
+    """GIVEN random wrenches, inside and far outside the rotors' range, and random battery limits
+    WHEN allocated as a list (the simulator's per-step path)
+    THEN every speed is within [w_min, w_max], and a wrench that needed no desaturation comes back
+    exactly through the mixer of eq. (3)."""
+    alloc = Allocator(VEHICLE)
+    rng = np.random.default_rng(3)
+    w_min = VEHICLE.rotor_speed_min_rad_s
+    inside = 0
+    for _ in range(500):
+        u = np.array([rng.uniform(0.0, 16.0), *(rng.uniform(-0.6, 0.6, 3) * rng.choice([0.01, 0.1, 1.0]))])
+        w_max = float(rng.uniform(600.0, VEHICLE.rotor_speed_max_rad_s))
+        w = alloc.allocate_list(u[0], u[1:], w_max)
+        assert type(w) is list and len(w) == 4
+        assert all(w_min - 1e-9 <= x <= w_max + 1e-9 for x in w)
+        a = np.linalg.solve(VEHICLE.mixer, u)
+        if np.all(a >= w_min**2) and np.all(a <= w_max**2):
+            inside += 1
+            np.testing.assert_allclose(mixer_output(np.array(w)), u, rtol=1e-9, atol=1e-12)
+    assert inside > 50
