@@ -11,19 +11,17 @@ flatness map implies stay within what the vehicle can do:
   ``w_i^2`` (inputs no rotor speed can give) is a violation of the lower bound.
 
 :func:`check_feasibility` answers for N samples at once and is meant for planning
-loops (tens of microseconds for a few hundred samples). It does not build
-:class:`~offboard.planner.flatness.FlatState` objects: it evaluates the flatness
-map column by column in the heading frame C of eq. (11), where with
-``(a, b, c) = C^T (r'' + g a3)``, ``n = |(a, b, c)|`` and ``rho = sqrt(a^2 + c^2)``
+loops (a few microseconds for a few hundred samples). It does not build
+:class:`~offboard.planner.flatness.FlatState` objects: one compiled pass (numba)
+evaluates the flatness map sample by sample in the heading frame C of eq. (11),
+where with ``(a, b, c) = C^T (r'' + g a3)``, ``n = |(a, b, c)|`` and
+``rho = sqrt(a^2 + c^2)``
 
     b1 = (c, 0, -a) / rho,   b2 = (-a b, rho^2, -b c) / (n rho),   b3 = (a, b, c) / n,
 
 so every dot product of eq. (16-23) is a short polynomial in a, b, c and the
-C-frame jerk and snap. The rotor speeds are then one matrix product: ``w^2`` is
-linear in ``[u1/m, Omega', Omega_i Omega_j]`` (eq. 24 and 3), with a coefficient
-matrix computed once per vehicle. A held heading (psi' = psi'' = 0 at every sample,
-the usual case for perching and grasping) skips the yaw terms, and at psi = 0 the
-rotation into C too.
+C-frame jerk and snap; the moments of eq. (24) and the inverse mixer of eq. (3)
+follow.
 
 Singular samples never raise here. Free fall (``r'' = -g a3``) is reported as a
 thrust violation (``u1 = 0 < eps``); at b3 parallel to c2 (eq. 11) the body rates
@@ -37,6 +35,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from offboard.config import VehicleParams
@@ -178,12 +177,8 @@ class FeasibilityReport:
 
 # --- per-vehicle constants ---------------------------------------------------
 
-# Rows of the per-sample feature matrix built by _kernel (see there for definitions).
-# The yaw-rate rows _Y, _Z come last: a held heading uses the first _N_HELD rows only.
-_N, _COS_TILT, _S2, _TW1, _S1, _TW2, _BS1, _BTW2, _BW31, _W11, _W22, _W33, _W12, _W23, _W31, _Y, _Z = range(17)
-_N_FEATURES = 17
-_N_HELD = 15
-# Rows of the output matrix: w_i^2 (4), -w_i^2 (4), u1/m, -u1/m, |Omega|^2, -cos(tilt).
+# Rows of the kernel's output matrix: w_i^2 (4), -w_i^2 (4), u1/m, -u1/m, |Omega|^2, -cos(tilt).
+# The negated rows turn every extreme into one maximum over the samples.
 _OUT_W_SQ = slice(0, 4)
 _OUT_NEG_W_SQ = slice(4, 8)
 _OUT_N, _OUT_NEG_N, _OUT_RATE_SQ, _OUT_NEG_COS_TILT = 8, 9, 10, 11
@@ -191,60 +186,24 @@ _OUT_N, _OUT_NEG_N, _OUT_RATE_SQ, _OUT_NEG_COS_TILT = 8, 9, 10, 11
 
 @dataclass(frozen=True)
 class _VehicleConstants:
-    """What the kernel needs of a vehicle, computed once.
-
-    ``output_map`` (12, 17) maps the feature rows of :func:`_kernel` to the output
-    rows above. Omega' is linear in the features (eq. 22-23 and the derivative of
-    eq. 21); the moments of eq. (24), ``J Omega' + Omega x J Omega``, are linear in
-    Omega' and in the products Omega_i Omega_j; eq. (3) inverted with the mixer is
-    linear in u1 and the moments. So ``w^2`` is one matrix product away.
-    """
+    """What the kernel needs of a vehicle, computed once."""
 
     vehicle: VehicleParams
     limits: FeasibilityLimits
     gravity_m_s2: float
     mass_kg: float
-    output_map: np.ndarray
-    output_map_held_heading: np.ndarray  # its first _N_HELD columns (no yaw-rate terms)
+    inertia: np.ndarray  # J, (3, 3) kg m^2, body FLU
+    mixer_inverse: np.ndarray  # eq. (3) inverted: (4 rotors, [u1, u2, u3, u4])
 
 
 def _vehicle_constants(vehicle: VehicleParams) -> _VehicleConstants:
-    J = np.asarray(vehicle.inertia_kg_m2, dtype=float)
-    mixer_inv = np.linalg.inv(vehicle.mixer)  # (4 rotors, [u1, u2, u3, u4])
-
-    # Omega' = omega_dot_map @ features (the combinations documented in _kernel).
-    omega_dot_map = np.zeros((3, _N_FEATURES))
-    omega_dot_map[0, [_S2, _TW1, _W23]] = (-1.0, -2.0, 1.0)
-    omega_dot_map[1, [_S1, _TW2, _W31]] = (1.0, -2.0, -1.0)
-    omega_dot_map[2, [_BS1, _BTW2, _BW31, _Y, _Z, _W12]] = (1.0, -2.0, -2.0, -2.0, 1.0, -1.0)
-
-    # (Omega x J Omega)_i = eps_ijk Omega_j J_kl Omega_l.
-    levi_civita = np.zeros((3, 3, 3))
-    for i, j, k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
-        levi_civita[i, j, k], levi_civita[i, k, j] = 1.0, -1.0
-    Q = np.einsum("ijk,kl->ijl", levi_civita, J)
-    gyroscopic_map = np.zeros((3, _N_FEATURES))
-    for row, (j, l) in zip((_W11, _W22, _W33, _W12, _W23, _W31), ((0, 0), (1, 1), (2, 2), (0, 1), (1, 2), (2, 0))):
-        gyroscopic_map[:, row] = Q[:, j, l] + (Q[:, l, j] if j != l else 0.0)
-
-    moments_map = J @ omega_dot_map + gyroscopic_map  # eq. (24), (3, 17)
-    rotor_map = mixer_inv[:, 1:] @ moments_map  # eq. (3) inverted, (4, 17)
-    rotor_map[:, _N] += vehicle.mass_kg * mixer_inv[:, 0]
-
-    output_map = np.zeros((12, _N_FEATURES))
-    output_map[_OUT_W_SQ] = rotor_map
-    output_map[_OUT_NEG_W_SQ] = -rotor_map
-    output_map[_OUT_N, _N] = 1.0
-    output_map[_OUT_NEG_N, _N] = -1.0
-    output_map[_OUT_RATE_SQ, [_W11, _W22, _W33]] = 1.0
-    output_map[_OUT_NEG_COS_TILT, _COS_TILT] = -1.0
     return _VehicleConstants(
         vehicle=vehicle,
         limits=FeasibilityLimits.from_vehicle(vehicle),
-        gravity_m_s2=vehicle.gravity_m_s2,
-        mass_kg=vehicle.mass_kg,
-        output_map=output_map,
-        output_map_held_heading=output_map[:, :_N_HELD].copy(),
+        gravity_m_s2=float(vehicle.gravity_m_s2),
+        mass_kg=float(vehicle.mass_kg),
+        inertia=np.ascontiguousarray(vehicle.inertia_kg_m2, dtype=float),
+        mixer_inverse=np.ascontiguousarray(np.linalg.inv(vehicle.mixer), dtype=float),
     )
 
 
@@ -264,54 +223,24 @@ def _constants_for(vehicle: VehicleParams) -> _VehicleConstants:
 # --- the kernel ----------------------------------------------------------------
 
 
-def _heading_frame(flat: FlatOutput):
-    """r'', r''', r'''' in the heading frame C of eq. (11), and the yaw terms.
-
-    Returns ``(ax, ay, az, jx, jy, jz, sx, sy, sz, yaw_rate, yaw_acc)``: C-frame
-    components (x along c1, y along c2, z along a3), each (N,). The yaw terms are
-    ``None`` when psi' and psi'' are zero at every sample; with such a constant heading
-    the rotation into C is one matrix product per vector, and none at psi = 0.
-    """
-    acc = flat.acceleration_m_s2
-    jerk = flat.jerk_m_s3
-    snap = flat.snap_m_s4
-    psi = flat.yaw_rad
-    dpsi = flat.yaw_rate_rad_s
-    ddpsi = flat.yaw_acceleration_rad_s2
-    # np.count_nonzero: any element nonzero (NaN counts), for arrays and scalars alike.
-    if not (np.count_nonzero(dpsi) or np.count_nonzero(ddpsi)):
-        if not np.count_nonzero(psi):
-            psi0 = 0.0
-        elif not isinstance(psi, np.ndarray) or psi.ndim == 0:
-            psi0 = float(psi)
-        elif np.count_nonzero(psi != psi[0]) == 0:
-            psi0 = float(psi[0])
-        else:  # the heading changes although its rate is zero: take it sample by sample
-            psi0 = None
-        if psi0 == 0.0:
-            return (acc[:, 0], acc[:, 1], acc[:, 2], jerk[:, 0], jerk[:, 1], jerk[:, 2],
-                    snap[:, 0], snap[:, 1], snap[:, 2], None, None)  # fmt: skip
-        if psi0 is not None:
-            # C^T v for every sample at once, as (3, N) arrays.
-            cpsi, spsi = math.cos(psi0), math.sin(psi0)
-            rz_t = np.array([[cpsi, spsi, 0.0], [-spsi, cpsi, 0.0], [0.0, 0.0, 1.0]])
-            acc, jerk, snap = rz_t @ acc.T, rz_t @ jerk.T, rz_t @ snap.T
-            return acc[0], acc[1], acc[2], jerk[0], jerk[1], jerk[2], snap[0], snap[1], snap[2], None, None
-    cpsi = np.cos(psi)
-    spsi = np.sin(psi)
-    ax, ay = acc[:, 0], acc[:, 1]
-    jx, jy = jerk[:, 0], jerk[:, 1]
-    sx, sy = snap[:, 0], snap[:, 1]
-    return (
-        cpsi * ax + spsi * ay, cpsi * ay - spsi * ax, acc[:, 2],
-        cpsi * jx + spsi * jy, cpsi * jy - spsi * jx, jerk[:, 2],
-        cpsi * sx + spsi * sy, cpsi * sy - spsi * sx, snap[:, 2],
-        dpsi, ddpsi,
-    )  # fmt: skip
-
-
 def _kernel(flat: FlatOutput, consts: _VehicleConstants) -> np.ndarray:
     """The output rows (12, N) for N samples: w^2, -w^2, u1/m, -u1/m, |Omega|^2, -cos(tilt).
+
+    Vectors (N, 3) and yaw terms (N,) or (1,) (held for every sample) go to the
+    compiled :func:`_rows`, one pass over the samples.
+    """
+    psi, dpsi, ddpsi = flat.yaw_rad, flat.yaw_rate_rad_s, flat.yaw_acceleration_rad_s2
+    if not (isinstance(psi, np.ndarray) and isinstance(dpsi, np.ndarray) and isinstance(ddpsi, np.ndarray)):
+        psi, dpsi, ddpsi = (np.atleast_1d(np.asarray(v, dtype=float)) for v in (psi, dpsi, ddpsi))
+    out = np.empty((12, flat.acceleration_m_s2.shape[0]))
+    _rows(flat.acceleration_m_s2, flat.jerk_m_s3, flat.snap_m_s4, psi, dpsi, ddpsi,
+          consts.gravity_m_s2, consts.mass_kg, consts.inertia, consts.mixer_inverse, out)  # fmt: skip
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _rows(acc, jerk, snap, psi, dpsi, ddpsi, g, mass, J, mixer_inv, out):  # pragma: no cover (compiled)
+    """Fill ``out`` (12, N), the rows of :func:`_kernel`, sample by sample.
 
     The algebra is eq. (9-24) in the heading frame C (module docstring), with
     (a, b, c) = C^T (r'' + g a3), n = u1/m, rho = |c2 x (r'' + g a3)|, beta = b / rho,
@@ -322,95 +251,63 @@ def _kernel(flat: FlatOutput, consts: _VehicleConstants) -> np.ndarray:
     * ``Omega1' = Omega2 Omega3 - (b2 . s) / n - 2 (T'/n) Omega1`` and
       ``Omega2' = (b1 . s) / n - 2 (T'/n) Omega2 - Omega3 Omega1`` (eq. 22-23);
     * ``Omega3' = beta (Omega2' - Omega3 Omega1) - Omega1 Omega2
-      - 2 psi' (a / rho) (Omega2 + beta Omega3) + psi'' c n / rho^2`` (derivative of eq. 21).
+      - 2 psi' (a / rho) (Omega2 + beta Omega3) + psi'' c n / rho^2`` (derivative of eq. 21);
+    * moments ``J Omega' + Omega x J Omega`` (eq. 24), rotor speeds squared from eq. (3)
+      inverted, ``w^2 = mixer^-1 [u1, u2, u3, u4]``.
 
-    These are split into the feature rows ``_S2 .. _W31`` (products of at most a few
-    per-sample factors) so that every sum and constant factor is absorbed by the fixed
-    ``output_map``: e.g. ``Omega2' = S1 - 2 TW2 - W31`` with ``S1 = (b1 . s)/n``,
-    ``TW2 = (T'/n) Omega2``, ``W31 = Omega3 Omega1``.
-    :func:`offboard.planner.flatness.flat_to_state` is the readable reference.
+    :func:`offboard.planner.flatness.flat_to_state` is the readable reference (and the
+    tests' truth). Singular samples never divide by zero: rho and n are floored at
+    ``_SINGULAR_M_S2``, and in free fall (n below it) tilt and rates come out 0.
     """
-    a, b, az, jx, jy, jz, sx, sy, sz, dpsi, ddpsi = _heading_frame(flat)
-    c = az + consts.gravity_m_s2
-
-    # eq. (9-11): thrust per unit mass n = u1/m, and rho = |c2 x (r'' + g a3)| <= n.
-    # (In-place updates below save an allocation per operation; this runs in planning loops.)
-    rho_sq = a * a
-    rho_sq += c * c
-    n = b * b
-    n += rho_sq
-    np.sqrt(n, out=n)
-    rho = np.sqrt(rho_sq)
-    if np.minimum.reduce(rho) < _SINGULAR_M_S2:
-        # b3 parallel to c2, or free fall (then also n = 0): floor the divisors.
-        # In free fall every feature but n comes out 0 (tilt 0, no rates).
-        free_fall = n < _SINGULAR_M_S2
-        rho = np.maximum(rho, _SINGULAR_M_S2)
-        n_div = np.maximum(n, _SINGULAR_M_S2)
-        c_div = np.where(free_fall, _SINGULAR_M_S2, c)
-    else:
-        n_div = n
-        c_div = c
-    inv_n = np.reciprocal(n_div)
-    inv_rho = np.reciprocal(rho)
-    inv_n_rho = inv_n * inv_rho
-    inv_n2_rho = inv_n_rho * inv_n
-    cos_tilt = c_div * inv_n  # b3 . a3
-
-    # eq. (16, 18, 19): T'/n and the first two body rates.
-    p = a * jx
-    p += c * jz  # a jx + c jz
-    thrust_rate_n = b * jy
-    thrust_rate_n += p
-    thrust_rate_n *= inv_n * inv_n  # (a jx + b jy + c jz) / n^2
-    w1 = b * p
-    w1 -= rho_sq * jy
-    w1 *= inv_n2_rho  # (b (a jx + c jz) - rho^2 jy) / (n^2 rho)
-    w2 = c * jx
-    w2 -= a * jz
-    w2 *= inv_n_rho  # (c jx - a jz) / (n rho)
-    beta = b * inv_rho
-    # eq. (21), vector form.
-    if dpsi is None:
-        w3 = w2 * beta
-    else:
-        cn_rho_sq = c * n_div * (inv_rho * inv_rho)
-        w3 = w2 * beta + dpsi * cn_rho_sq
-    w3w1 = w3 * w1
-
-    # eq. (22-23): snap along b1 and b2, divided by n.
-    snap_b1_n = c * sx
-    snap_b1_n -= a * sz
-    snap_b1_n *= inv_n_rho  # (c sx - a sz) / (n rho)
-    q = a * sx
-    q += c * sz
-    q *= b
-    snap_b2_n = rho_sq * sy
-    snap_b2_n -= q
-    snap_b2_n *= inv_n2_rho  # (rho^2 sy - b (a sx + c sz)) / (n^2 rho)
-    # The feature rows, written in place (cheaper than stacking temporaries).
-    features = np.empty((_N_FEATURES if dpsi is not None else _N_HELD, n.shape[0]))
-    mul = np.multiply
-    features[_N] = n
-    features[_COS_TILT] = cos_tilt
-    features[_S2] = snap_b2_n
-    mul(thrust_rate_n, w1, features[_TW1])
-    features[_S1] = snap_b1_n
-    thrust_rate_w2 = mul(thrust_rate_n, w2, features[_TW2])
-    mul(beta, snap_b1_n, features[_BS1])
-    mul(beta, thrust_rate_w2, features[_BTW2])
-    mul(beta, w3w1, features[_BW31])
-    mul(w1, w1, features[_W11])
-    mul(w2, w2, features[_W22])
-    mul(w3, w3, features[_W33])
-    mul(w1, w2, features[_W12])
-    mul(w2, w3, features[_W23])
-    features[_W31] = w3w1
-    if dpsi is None:
-        return consts.output_map_held_heading @ features
-    mul(dpsi * (a * inv_rho), w2 + w3 * beta, features[_Y])
-    mul(ddpsi, cn_rho_sq, features[_Z])
-    return consts.output_map @ features
+    eps = _SINGULAR_M_S2
+    one_psi, one_dpsi, one_ddpsi = psi.shape[0] == 1, dpsi.shape[0] == 1, ddpsi.shape[0] == 1
+    for i in range(acc.shape[0]):
+        yaw = psi[0] if one_psi else psi[i]
+        wz = dpsi[0] if one_dpsi else dpsi[i]
+        wz_dot = ddpsi[0] if one_ddpsi else ddpsi[i]
+        cp, sp = (1.0, 0.0) if yaw == 0.0 else (math.cos(yaw), math.sin(yaw))
+        # C^T v: components along c1, c2, a3.
+        a = cp * acc[i, 0] + sp * acc[i, 1]
+        b = cp * acc[i, 1] - sp * acc[i, 0]
+        c = acc[i, 2] + g
+        jx, jy, jz = cp * jerk[i, 0] + sp * jerk[i, 1], cp * jerk[i, 1] - sp * jerk[i, 0], jerk[i, 2]
+        sx, sy, sz = cp * snap[i, 0] + sp * snap[i, 1], cp * snap[i, 1] - sp * snap[i, 0], snap[i, 2]
+        # eq. (9-11): n = u1/m, rho <= n.
+        rho_sq = a * a + c * c
+        n = math.sqrt(b * b + rho_sq)
+        rho = max(math.sqrt(rho_sq), eps)
+        n_div, c_div = (eps, eps) if n < eps else (n, c)
+        inv_n, inv_rho = 1.0 / n_div, 1.0 / rho
+        # eq. (16, 18, 19, 21): T'/n and the body rates.
+        p = a * jx + c * jz
+        t_rate = (p + b * jy) * inv_n * inv_n
+        w1 = (b * p - rho_sq * jy) * inv_n * inv_n * inv_rho
+        w2 = (c * jx - a * jz) * inv_n * inv_rho
+        beta = b * inv_rho
+        cn_rho_sq = c * n_div * inv_rho * inv_rho
+        w3 = w2 * beta + wz * cn_rho_sq
+        # eq. (22-23) and the derivative of eq. (21).
+        snap_b1 = (c * sx - a * sz) * inv_n * inv_rho
+        snap_b2 = (rho_sq * sy - b * (a * sx + c * sz)) * inv_n * inv_n * inv_rho
+        dw1 = w2 * w3 - snap_b2 - 2.0 * t_rate * w1
+        dw2 = snap_b1 - 2.0 * t_rate * w2 - w3 * w1
+        dw3 = beta * (dw2 - w3 * w1) - w1 * w2 - 2.0 * wz * (a * inv_rho) * (w2 + beta * w3) + wz_dot * cn_rho_sq
+        # eq. (24): M = J Omega' + Omega x (J Omega).
+        h1 = J[0, 0] * w1 + J[0, 1] * w2 + J[0, 2] * w3
+        h2 = J[1, 0] * w1 + J[1, 1] * w2 + J[1, 2] * w3
+        h3 = J[2, 0] * w1 + J[2, 1] * w2 + J[2, 2] * w3
+        m1 = J[0, 0] * dw1 + J[0, 1] * dw2 + J[0, 2] * dw3 + w2 * h3 - w3 * h2
+        m2 = J[1, 0] * dw1 + J[1, 1] * dw2 + J[1, 2] * dw3 + w3 * h1 - w1 * h3
+        m3 = J[2, 0] * dw1 + J[2, 1] * dw2 + J[2, 2] * dw3 + w1 * h2 - w2 * h1
+        u1 = mass * n
+        for k in range(4):  # eq. (3) inverted
+            w_sq = mixer_inv[k, 0] * u1 + mixer_inv[k, 1] * m1 + mixer_inv[k, 2] * m2 + mixer_inv[k, 3] * m3
+            out[k, i] = w_sq
+            out[4 + k, i] = -w_sq
+        out[8, i] = n
+        out[9, i] = -n
+        out[10, i] = w1 * w1 + w2 * w2 + w3 * w3
+        out[11, i] = -(c_div * inv_n)  # -cos(tilt), b3 . a3 = c / n
 
 
 def check_feasibility(
