@@ -23,6 +23,8 @@ solves many independent single segments in one vectorized numpy call.
 
 from __future__ import annotations
 
+import functools
+
 import numba
 import numpy as np
 
@@ -57,7 +59,8 @@ def solve_segments_batch(durations_s: np.ndarray, start: np.ndarray, end: np.nda
 
 
 class HermiteStructure:
-    """Index bookkeeping of the closed form for one pin pattern, built once.
+    """Index bookkeeping of the closed form for one pin pattern, built once
+    (:meth:`for_mask` shares it between problems; its arrays are read-only).
 
     The global unknowns are the node derivatives, flattened node-major
     (``i * r + k``); segment i covers unknowns ``i r .. i r + 2r - 1``.
@@ -73,30 +76,54 @@ class HermiteStructure:
         w = 2 * r  # unknowns per segment
         pinned = mask.ravel()
         self.r = r
+        self.n_segments = n
         self.free = np.flatnonzero(~pinned)
         self.fixed = np.flatnonzero(pinned)
         self.n_free, self.n_fixed = self.free.size, self.fixed.size
+        self.size_ff, self.size_fp = self.n_free * self.n_free, self.n_free * self.n_fixed
         in_free = np.full(pinned.size, -1)
         in_free[self.free] = np.arange(self.n_free)
-        in_fixed = np.full(pinned.size, -1)
-        in_fixed[self.fixed] = np.arange(self.n_fixed)
         self.in_free = in_free  # global unknown -> its index among the free ones, or -1
+        # Segment i's endpoint unknowns [node i derivs, node i+1 derivs] as one gather.
+        self.endpoints = np.arange(n)[:, None] * r + np.arange(w)[None, :]
+        # Segment cost T^(1-2r) (s d)^T H0 (s d) = (s~ d)^T H0 (s~ d), s~_k = T^(k + 1/2 - r).
+        self.exponent_sw = _POW2[r] + 0.5 - r
+        self.kernel_matrices = _KERNEL_MATRICES[r]
+        for arr in (self.free, self.fixed, self.in_free, self.endpoints):
+            arr.setflags(write=False)  # shared by every problem with this pin pattern
+
+    @functools.cached_property
+    def _scatter(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(sel_ff, idx_ff, sel_fp, idx_fp), built on first use (only the OSQP method needs them):
+        entry ``sel`` of the flattened (n, 2r, 2r) segment costs goes to flat entry ``idx`` of
+        K_ff (n_free x n_free) or K_fp (n_free x n_fixed)."""
+        n, r, w = self.n_segments, self.r, 2 * self.r
+        in_fixed = np.full(self.in_free.size, -1)
+        in_fixed[self.fixed] = np.arange(self.n_fixed)
         seg = np.arange(n)[:, None, None] * r
         a = np.arange(w)
         gi = np.broadcast_to(seg + a[None, :, None], (n, w, w))
         gj = np.broadcast_to(seg + a[None, None, :], (n, w, w))
-        fi, fj, pj = in_free[gi].ravel(), in_free[gj].ravel(), in_fixed[gj].ravel()
+        fi, fj, pj = self.in_free[gi].ravel(), self.in_free[gj].ravel(), in_fixed[gj].ravel()
         ff = (fi >= 0) & (fj >= 0)
         fp = (fi >= 0) & (pj >= 0)
-        self.sel_ff, self.idx_ff = np.flatnonzero(ff), fi[ff] * self.n_free + fj[ff]
-        self.sel_fp, self.idx_fp = np.flatnonzero(fp), fi[fp] * self.n_fixed + pj[fp]
-        self.size_ff, self.size_fp = self.n_free * self.n_free, self.n_free * self.n_fixed
-        # Segment i's endpoint unknowns [node i derivs, node i+1 derivs] as one gather.
-        self.endpoints = np.arange(n)[:, None] * r + a[None, :]
-        # Segment cost T^(1-2r) (s d)^T H0 (s d) = (s~ d)^T H0 (s~ d), s~_k = T^(k + 1/2 - r).
-        self.exponent_sw = _POW2[r] + 0.5 - r
-        self.n_segments = n
-        self.kernel_matrices = _KERNEL_MATRICES[r]
+        return np.flatnonzero(ff), fi[ff] * self.n_free + fj[ff], np.flatnonzero(fp), fi[fp] * self.n_fixed + pj[fp]
+
+    sel_ff = property(lambda self: self._scatter[0])
+    idx_ff = property(lambda self: self._scatter[1])
+    sel_fp = property(lambda self: self._scatter[2])
+    idx_fp = property(lambda self: self._scatter[3])
+
+    @staticmethod
+    def for_mask(mask: np.ndarray) -> "HermiteStructure":
+        """The structure of a pin pattern, shared by every problem with that pattern (an LRU
+        cache: replanning one mission shape with new numbers builds it once)."""
+        return _structure_for(mask.shape, mask.tobytes())
+
+
+@functools.lru_cache(maxsize=256)
+def _structure_for(shape: tuple[int, int], mask_bytes: bytes) -> HermiteStructure:
+    return HermiteStructure(np.frombuffer(mask_bytes, dtype=bool).reshape(shape))
 
 
 # [H0, A^-1] of each continuity order r, stacked: one argument of the compiled kernel.

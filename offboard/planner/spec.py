@@ -171,7 +171,7 @@ class PlanningProblem:
         if st is None:
             from offboard.planner.euler_lagrange import HermiteStructure
 
-            st = self._cache[which] = HermiteStructure(self._pins[0][:, :4] if which == "position" else self._pins[2])
+            st = self._cache[which] = HermiteStructure.for_mask(self._pins[0][:, :4] if which == "position" else self._pins[2])
         return st
 
     @property
