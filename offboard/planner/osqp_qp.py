@@ -24,9 +24,14 @@ How it is solved:
    indices. At higher orders they are the null-space coordinates of the
    equality QP (:mod:`.qp`), ``x = x_p + Z w``.
 2. Without thrust limits the three axes are independent and share one cost
-   matrix and one constraint matrix: OSQP is set up once and re-solved per axis
-   with new bounds (``update``), each warm-started at the unconstrained optimum.
-   Thrust couples the axes: then one stacked problem.
+   matrix and one constraint matrix: one OSQP solver is re-solved per axis with
+   new q and bounds, each warm-started at the unconstrained optimum. That solver
+   is cached per problem *structure* (pin pattern, order, samples per segment,
+   kinds of limits; :class:`_Structure`): a mission replanned with new positions,
+   times or bounds updates its numbers in the same sparsity instead of setting
+   OSQP up again, and every solve starts from the state a fresh set-up would
+   have (same answer and iterations, bit for bit). Thrust couples the axes: then
+   one stacked problem, set up each time.
 3. **OSQP finds the active set; linear algebra finishes.** OSQP runs to a modest
    tolerance, then the equality-constrained QP on the constraints it found
    active is solved exactly (KKT system). The refined point is accepted only
@@ -43,6 +48,8 @@ from __future__ import annotations
 
 import itertools
 import math
+import threading
+from collections import OrderedDict
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Callable
@@ -50,19 +57,30 @@ from typing import Callable
 import numpy as np
 import osqp
 import scipy.sparse as sp
-from scipy.linalg.lapack import dposv
+from scipy.linalg.lapack import dgesv, dposv
 
 from offboard.config import ConfigError, VehicleParams, load_vehicle
-from offboard.planner.euler_lagrange import _POW2, hermite_cost_matrix, hermite_matrix_inverse, segment_costs
-from offboard.planner.polynomial import basis_row
+from offboard.planner.euler_lagrange import _POW2, HermiteStructure, hermite_cost_matrix, hermite_matrix_inverse
+from offboard.planner.polynomial import basis_row, cost_matrix, derivative_factors
 from offboard.planner.qp import QPError, null_space_form, solve_equality_qp
 from offboard.planner.spec import InfeasibleError, PlanError, PlanningProblem
 from offboard.planner.trajectory import Trajectory
 
 __all__ = ["solve_osqp", "LimitViolation", "THRUST_FACET_NORMALS", "THRUST_FACET_COS", "vehicle_of"]
 
-_LOOSE_EPS, _LOOSE_MAX_ITER = 1e-3, 4000
+# The loose pass only has to find the active set (the refinement certifies the optimum):
+# 2e-3 with a termination check every 5 iterations and rho adapted every 10 (OSQP's
+# defaults: 1e-3, 25, 50) took problem (d) of issue 2 from 225 to 105 iterations, at
+# about 0.3 more active-set steps per axis in the refinement.
+_LOOSE_EPS, _LOOSE_MAX_ITER = 2e-3, 4000
 _TIGHT_EPS, _TIGHT_MAX_ITER = 1e-9, 50000
+_RHO = 0.1  # OSQP's default initial rho, restored before every problem on a reused solver
+# OSQP settings of every solver (the loose pass; the tight one changes eps and max_iter only).
+_SETTINGS = dict(
+    verbose=False, eps_abs=_LOOSE_EPS, eps_rel=_LOOSE_EPS, max_iter=_LOOSE_MAX_ITER, polishing=False, rho=_RHO,
+    check_termination=5, adaptive_rho_interval=10,
+)
+_OSQP_INFTY = float(osqp.constant("OSQP_INFTY"))  # OSQP treats bounds beyond this as infinite
 
 
 def _facet_normals() -> tuple[np.ndarray, float]:
@@ -99,23 +117,125 @@ class LimitViolation(tuple):
 class _Reduced:
     """The position problem in its free unknowns w, the same for every axis.
 
-    Cost ``1/2 w^T P w + q_a^T w`` for axis a; the k-th derivative at the sample
-    points is ``rows[k] @ w + offsets[k][:, a]``; ``coefficients(W)`` turns the
-    (nz, 3) unknowns into the trajectory's (n, degree + 1, 3) coefficients and
-    ``cost(W)`` gives eq. (29) summed over the axes, computed in the well-conditioned
-    unknowns (at high order the monomial form of the cost loses digits).
+    Cost ``1/2 w^T P w + q_a^T w`` for axis a; the k-th derivative (m/s^k) at the
+    sample points is ``rows[k] @ w + offsets[k][:, a]`` (``rows[k]`` dense,
+    (n_segments * samples, nz)); ``coefficients(W)`` turns the (nz, 3) unknowns into
+    the trajectory's (n, degree + 1, 3) coefficients and ``cost(W, coefficients)``
+    gives eq. (29) summed over the axes, computed in well-conditioned terms (at high
+    order the monomial form of the cost loses digits). ``structure`` holds the index
+    arrays and the OSQP solver shared by every problem of the same structure.
     """
 
     P: np.ndarray
     q: np.ndarray
-    rows: dict[int, sp.csr_matrix]
+    rows: dict[int, np.ndarray]
     offsets: dict[int, np.ndarray]
     coefficients: Callable[[np.ndarray], np.ndarray]
-    cost: Callable[[np.ndarray], float]
+    cost: Callable[[np.ndarray, np.ndarray], float]
+    structure: "_Structure"
 
     @property
     def n(self) -> int:
         return self.P.shape[0]
+
+
+class _CSCPattern:
+    """A fixed CSC sparsity pattern of an (m, n) matrix, filled from its dense form.
+
+    ``data(dense)`` gives the CSC values of ``dense`` on the pattern, so OSQP can be
+    updated with new numbers in the same sparsity (``OSQP.update(Px=..., Ax=...)``).
+    """
+
+    def __init__(self, mask: np.ndarray) -> None:
+        m, n = mask.shape
+        r, c = np.nonzero(mask.T)  # column-major: CSC order (column, then row)
+        self.shape = (m, n)
+        self.take = c * n + r  # flat index in the C-ordered dense matrix: row c, column r
+        self.indices = c.astype(np.int64)
+        self.indptr = np.concatenate([[0], np.cumsum(mask.sum(axis=0))]).astype(np.int64)
+
+    def data(self, dense: np.ndarray) -> np.ndarray:
+        return dense.ravel()[self.take]  # one gather (a fancy index is a C-contiguous copy)
+
+    def matrix(self, dense: np.ndarray) -> sp.csc_matrix:
+        return sp.csc_matrix((self.data(dense), self.indices, self.indptr), shape=self.shape)
+
+
+class _Structure:
+    """What depends only on a problem's structure, built once per structure key.
+
+    The key is (method, order, pin mask, samples per segment, limit kinds): problems
+    that share it (a mission replanned with new positions, times or bounds) share
+    these index arrays and one OSQP solver, set up once and then updated with the
+    new numbers in the same sparsity. The solver is used under ``lock`` and every
+    solve resets its state (rho, warm start of x and y, all data), so nothing of
+    one problem leaks into the next.
+    """
+
+    def __init__(self, n_unknowns: int, p_mask: np.ndarray, a_mask: np.ndarray, hermite=None) -> None:
+        self.n = n_unknowns
+        self.p = _CSCPattern(np.triu(p_mask))
+        self.a = _CSCPattern(a_mask)
+        self.hermite = hermite
+        self.solver: osqp.OSQP | None = None
+        self.lock = threading.Lock()
+
+
+class _HermiteIndex:
+    """Order 7: index arrays of the sample rows in the free node derivatives (one structure)."""
+
+    def __init__(self, mask: np.ndarray, n_samples: int, orders: tuple[int, ...]) -> None:
+        st = HermiteStructure(mask)
+        n = mask.shape[0] - 1
+        cols = np.broadcast_to(st.endpoints[:, None, :], (n, n_samples, 8))
+        free_cols = st.in_free[cols]
+        is_free = free_cols >= 0
+        row_ids = np.broadcast_to(np.arange(n * n_samples).reshape(n, n_samples, 1), (n, n_samples, 8))
+        self.st = st
+        self.n_samples = n_samples
+        # rows[k] (dense) gets R_k's free entries: rows[k].ravel()[dst] = R_k.ravel()[src].
+        self.src = np.flatnonzero(is_free)
+        self.dst = row_ids[is_free] * st.n_free + free_cols[is_free]
+        self.sample_rows = {k: _hermite_sample_rows(k, n_samples) for k in orders}
+        row_mask = np.zeros((n * n_samples, st.n_free), dtype=bool)
+        row_mask.ravel()[self.dst] = True
+        self.row_mask = row_mask
+        p_mask = np.zeros(st.size_ff, dtype=bool)
+        p_mask[st.idx_ff] = True
+        self.p_mask = p_mask.reshape(st.n_free, st.n_free)
+
+
+_STRUCTURES: "OrderedDict[tuple, _Structure]" = OrderedDict()
+_STRUCTURES_LOCK = threading.Lock()
+_MAX_STRUCTURES = 32
+
+
+def _structure(key: tuple, build: Callable[[], _Structure]) -> _Structure:
+    """The cached :class:`_Structure` of ``key`` (least recently used ones are dropped)."""
+    with _STRUCTURES_LOCK:
+        found = _STRUCTURES.get(key)
+        if found is not None:
+            _STRUCTURES.move_to_end(key)
+            return found
+    built = build()
+    with _STRUCTURES_LOCK:
+        found = _STRUCTURES.setdefault(key, built)
+        _STRUCTURES.move_to_end(key)
+        while len(_STRUCTURES) > _MAX_STRUCTURES:
+            _STRUCTURES.popitem(last=False)
+    return found
+
+
+def clear_structure_cache() -> None:
+    """Forget every cached structure and OSQP solver (tests; memory)."""
+    with _STRUCTURES_LOCK:
+        _STRUCTURES.clear()
+
+
+def _a_mask(row_mask: np.ndarray, lim) -> np.ndarray:
+    """Pattern of the per-axis constraint matrix: one block of sample rows per limited order."""
+    n_blocks = len(_per_axis_orders(lim))
+    return np.tile(row_mask, (n_blocks, 1)) if n_blocks else np.zeros((0, row_mask.shape[1]), dtype=bool)
 
 
 @lru_cache(maxsize=64)
@@ -127,41 +247,51 @@ def _hermite_sample_rows(k: int, n_samples: int) -> np.ndarray:
 
 def _hermite_reduced(problem: PlanningProblem, n_samples: int, orders: set[int]) -> _Reduced:
     """Order 7: the unknowns are the free node derivatives of the closed form."""
+    mask = problem.pin_mask(4)
+    lim = problem.limits
+    key = ("hermite", mask.shape, mask.tobytes(), n_samples, tuple(sorted(orders)), tuple(_per_axis_orders(lim)))
+
+    def build() -> _Structure:
+        h = _HermiteIndex(mask, n_samples, tuple(sorted(orders)))
+        return _Structure(h.st.n_free, h.p_mask, _a_mask(h.row_mask, lim), hermite=h)
+
+    structure = _structure(key, build)
+    h = structure.hermite
+    st = h.st
     T = problem.durations_s
     n = T.shape[0]
-    mask, values = problem.pin_mask(4), problem.pin_values(4)
-    st = problem.cached("hermite-position", mask)
     sw = T[:, None] ** st.exponent_sw
     M = (hermite_cost_matrix(4) * (sw[:, :, None] * sw[:, None, :])).ravel()
     K_ff = np.bincount(st.idx_ff, M[st.sel_ff], st.size_ff).reshape(st.n_free, st.n_free)
     K_fp = np.bincount(st.idx_fp, M[st.sel_fp], st.size_fp).reshape(st.n_free, st.n_fixed)
-    x = values.reshape(-1, 3)
+    x = problem.pin_values(4).reshape(-1, 3)
     pinned_only = np.zeros_like(x)
     pinned_only[st.fixed] = x[st.fixed]
     s = T[:, None] ** _POW2[4]
-    cols = np.broadcast_to(st.endpoints[:, None, :], (n, n_samples, 8))
-    free_cols = st.in_free[cols]
-    is_free = free_cols >= 0
-    row_ids = np.broadcast_to(np.arange(n * n_samples).reshape(n, n_samples, 1), (n, n_samples, 8))
+    E = pinned_only[st.endpoints]  # (n, 8, 3) pinned endpoint derivatives of every segment, real units
     rows, offsets = {}, {}
     for k in orders:
         # Coefficient of each segment endpoint derivative (real units) in the k-th derivative.
-        R = _hermite_sample_rows(k, n_samples)[None, :, :] * (s * T[:, None] ** -float(k))[:, None, :]
-        rows[k] = sp.csr_matrix((R[is_free], (row_ids[is_free], free_cols[is_free])), shape=(n * n_samples, st.n_free))
-        offsets[k] = np.einsum("nsa,nsad->nsd", R, pinned_only[cols]).reshape(n * n_samples, 3)
-
-    def nodes(W: np.ndarray) -> np.ndarray:
-        full = pinned_only.copy()
-        full[st.free] = W
-        return full
+        R = h.sample_rows[k][None, :, :] * (s * T[:, None] ** -float(k))[:, None, :]
+        dense = np.zeros((n * n_samples, st.n_free))
+        dense.ravel()[h.dst] = R.ravel()[h.src]  # scatter the free columns: no scipy constructor
+        rows[k] = dense
+        offsets[k] = np.matmul(R, E).reshape(n * n_samples, 3)
 
     def coefficients(W: np.ndarray) -> np.ndarray:
-        return hermite_matrix_inverse(4) @ (nodes(W)[st.endpoints] * s[:, :, None])
+        full = pinned_only.copy()
+        full[st.free] = W
+        return hermite_matrix_inverse(4) @ (full[st.endpoints] * s[:, :, None])
 
-    def cost(W: np.ndarray) -> float:
-        return float(segment_costs(T, nodes(W).reshape(n + 1, 4, 3)).sum())
+    def cost(W: np.ndarray, coeffs: np.ndarray) -> float:
+        # segment_costs' formula on the coefficients just built: tau^4 and up only.
+        c_hi = coeffs[:, 4:, :]
+        return float(np.einsum("nim,ij,njm,n->", c_hi, _Q_HI, c_hi, T ** -7.0))
 
-    return _Reduced(2.0 * K_ff, 2.0 * (K_fp @ x[st.fixed]), rows, offsets, coefficients, cost)
+    return _Reduced(2.0 * K_ff, 2.0 * (K_fp @ x[st.fixed]), rows, offsets, coefficients, cost, structure)
+
+
+_Q_HI = cost_matrix(7, 4)[4:, 4:]
 
 
 def _legendre_reduced(problem: PlanningProblem, n_samples: int, orders: set[int]) -> _Reduced:
@@ -175,6 +305,12 @@ def _legendre_reduced(problem: PlanningProblem, n_samples: int, orders: set[int]
         raise PlanError(f"waypoints: {e}") from None
     T = problem.durations_s
     n, nv = T.shape[0], pos_qp.degree + 1
+    nz = Z.shape[1]
+    lim = problem.limits
+    mask = problem.pin_mask(5)
+    key = ("legendre", problem.order, mask.shape, mask.tobytes(), n_samples, tuple(sorted(orders)), tuple(_per_axis_orders(lim)))
+    # The null-space rows are dense: the patterns are full.
+    structure = _structure(key, lambda: _Structure(nz, np.ones((nz, nz), bool), _a_mask(np.ones((n * n_samples, nz), bool), lim)))
     taus = np.linspace(0.0, 1.0, n_samples)
     rows, offsets = {}, {}
     for k in orders:
@@ -182,15 +318,15 @@ def _legendre_reduced(problem: PlanningProblem, n_samples: int, orders: set[int]
         D = np.zeros((n * n_samples, n * nv))
         for i in range(n):
             D[i * n_samples : (i + 1) * n_samples, i * nv : (i + 1) * nv] = local * T[i] ** -k
-        rows[k] = sp.csr_matrix(D @ Z)
+        rows[k] = D @ Z
         offsets[k] = D @ x_p
     q = 2.0 * (Z.T @ (pos_qp.weights[:, None] * x_p))
 
-    def cost(W: np.ndarray) -> float:
+    def cost(W: np.ndarray, coeffs: np.ndarray) -> float:
         x = x_p + Z @ W
         return float(np.einsum("im,i,im->", x, pos_qp.weights, x))
 
-    return _Reduced(2.0 * Hr, q, rows, offsets, lambda W: pos_qp.to_coefficients(x_p + Z @ W), cost)
+    return _Reduced(2.0 * Hr, q, rows, offsets, lambda W: pos_qp.to_coefficients(x_p + Z @ W), cost, structure)
 
 
 def solve_osqp(problem: PlanningProblem) -> Trajectory:
@@ -213,10 +349,10 @@ def solve_osqp(problem: PlanningProblem) -> Trajectory:
         # quantity is its offset) meets the limits or nothing does.
         W, iterations = np.zeros((0, 3)), 0
         if vehicle is None:
-            bounds = [_axis_bounds(red, lim, a) for a in range(3)]
+            lo, hi = _axis_bounds(red, lim)
         else:
-            bounds = [_coupled_constraints(red, lim, vehicle)[1:]]
-        if any(np.any(lower > 1e-9) or np.any(upper < -1e-9) for lower, upper in bounds):
+            _, lo, hi = _coupled_constraints(red, lim, vehicle)
+        if np.any(lo > 1e-9) or np.any(hi < -1e-9):
             raise InfeasibleError(
                 "limits: infeasible: the waypoints fix the trajectory completely and it breaks the limits "
                 f"({_describe_limits(problem)}); loosen them or lengthen the segment times"
@@ -228,8 +364,8 @@ def solve_osqp(problem: PlanningProblem) -> Trajectory:
 
     coeffs = red.coefficients(W)
     yaw = _yaw(problem)
-    traj = Trajectory(problem.times_s, coeffs, yaw, cost=red.cost(W), method="osqp")
-    traj.limit_violations = _dense_check(traj, problem, vehicle, problem.durations_s.shape[0] * ns)
+    traj = Trajectory(problem.times_s, coeffs, yaw, cost=red.cost(W, coeffs), method="osqp")
+    traj.limit_violations = _dense_check(problem.times_s, coeffs, problem, vehicle, problem.durations_s.shape[0] * ns)
     traj.osqp_iterations = iterations
     return traj
 
@@ -259,29 +395,34 @@ def _per_axis_orders(lim) -> list[int]:
     return orders
 
 
-def _axis_rows(red: _Reduced, lim) -> sp.csr_matrix:
-    """Rows of the per-axis limits (velocity, acceleration, position box): the same for every axis."""
+def _axis_rows(red: _Reduced, lim) -> np.ndarray:
+    """Dense rows of the per-axis limits (velocity, acceleration, position box): the same for every axis."""
     orders = _per_axis_orders(lim)
     if not orders:
-        return sp.csr_matrix((0, red.n))
-    return sp.vstack([red.rows[k] for k in orders], format="csr")
+        return np.zeros((0, red.n))
+    return red.rows[orders[0]] if len(orders) == 1 else np.concatenate([red.rows[k] for k in orders])
 
 
-def _axis_bounds(red: _Reduced, lim, a: int) -> tuple[np.ndarray, np.ndarray]:
-    """Bounds of axis a's per-axis limits on the rows of :func:`_axis_rows`."""
+def _axis_bounds(red: _Reduced, lim) -> tuple[np.ndarray, np.ndarray]:
+    """(lower, upper), each (3, m) C-contiguous: axis a's bounds on the rows of :func:`_axis_rows`."""
     lo, hi = [], []
     for k in _per_axis_orders(lim):
         if k == 0:
-            low = -np.inf if lim.position_min_m is None else lim.position_min_m[a]
-            high = np.inf if lim.position_max_m is None else lim.position_max_m[a]
+            low = np.full(3, -np.inf) if lim.position_min_m is None else lim.position_min_m
+            high = np.full(3, np.inf) if lim.position_max_m is None else lim.position_max_m
         else:
-            bound = (lim.velocity_m_s if k == 1 else lim.acceleration_m_s2)[a]
-            low, high = -bound, bound
-        lo.append(low - red.offsets[k][:, a])
-        hi.append(high - red.offsets[k][:, a])
+            high = lim.velocity_m_s if k == 1 else lim.acceleration_m_s2
+            low = -high
+        off = red.offsets[k].T
+        lo.append(low[:, None] - off)
+        hi.append(high[:, None] - off)
     if not lo:
-        return np.zeros(0), np.zeros(0)
-    return np.concatenate(lo), np.concatenate(hi)
+        return np.zeros((3, 0)), np.zeros((3, 0))
+    # One row per axis, each contiguous: OSQP's update reads raw memory (no strided views);
+    # clipped to OSQP's infinity as its wrapper would (the solver is updated directly).
+    lower = np.ascontiguousarray(np.clip(np.concatenate(lo, axis=1), -_OSQP_INFTY, _OSQP_INFTY))
+    upper = np.ascontiguousarray(np.clip(np.concatenate(hi, axis=1), -_OSQP_INFTY, _OSQP_INFTY))
+    return lower, upper
 
 
 def _infeasible(problem: PlanningProblem) -> InfeasibleError:
@@ -291,78 +432,146 @@ def _infeasible(problem: PlanningProblem) -> InfeasibleError:
     )
 
 
-def _run(solver: osqp.OSQP, problem: PlanningProblem, P, q, A, lower, upper, w0) -> tuple[np.ndarray, int]:
-    """Solve the set-up problem from w0 and finish on its active set (module docstring, 3).
+class _Solver:
+    """One OSQP solver and the few calls the planner makes on it, on OSQP's hot path.
+
+    The ``osqp.OSQP`` wrapper adds per call what this planner does not use: each
+    ``solve()`` builds an info namespace and copies the solution four times, each
+    ``update()`` looks up a constant twice and keeps data for derivatives, each
+    ``update_settings()`` walks every settings field: about 30 us per solve, 10 per
+    update. The extension object under it (``OSQP._solver``, osqp 1.x) is called
+    directly when present; otherwise the public methods are used.
+    """
+
+    def __init__(self, P: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix, lower: np.ndarray, upper: np.ndarray) -> None:
+        # algebra named: otherwise each OSQP() probes (imports) the optional CUDA and MKL
+        # backends, about 0.1 ms per construction.
+        self.osqp = osqp.OSQP(algebra="builtin")
+        self.osqp.setup(P, q, A, lower, upper, **_SETTINGS)
+        self._raw = getattr(self.osqp, "_solver", None)
+
+    def update_matrices(self, Px: np.ndarray, Ax: np.ndarray) -> None:
+        """New values of P (upper triangle) and A in the set-up sparsity (CSC order)."""
+        Px, Ax = np.ascontiguousarray(Px, dtype=np.float64), np.ascontiguousarray(Ax, dtype=np.float64)
+        if self._raw is None:
+            self.osqp.update(Px=Px, Ax=Ax)
+        else:
+            self._raw.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
+
+    def update_vectors(self, q: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> None:
+        """New q and bounds: C-contiguous float64 (OSQP reads raw memory), bounds within +-OSQP_INFTY."""
+        # A strided view would be read as if contiguous (wrong numbers, no error): make sure.
+        q, lower, upper = (np.ascontiguousarray(v, dtype=np.float64) for v in (q, lower, upper))
+        if self._raw is None:
+            self.osqp.update(q=q, l=lower, u=upper)
+        else:
+            self._raw.update_data_vec(q=q, l=lower, u=upper)
+
+    def reset_rho(self) -> None:
+        """Back to the initial rho (ADMM adapts it during a solve)."""
+        if self._raw is None:
+            self.osqp.update_settings(rho=_RHO)
+        else:
+            self._raw.update_rho(_RHO)
+
+    def warm_start(self, x: np.ndarray, y: np.ndarray) -> None:
+        self.osqp.warm_start(x=x, y=y)
+
+    def solve(self, tight: bool = False):
+        """(x, y, iterations, status value, status text); ``tight``: this solve at the tight tolerance."""
+        if tight:
+            self.osqp.update_settings(eps_abs=_TIGHT_EPS, eps_rel=_TIGHT_EPS, max_iter=_TIGHT_MAX_ITER)
+        try:
+            if self._raw is None:
+                res = self.osqp.solve(raise_error=False)
+                info, x, y = res.info, res.x, res.y
+            else:
+                self._raw.solve()
+                info, sol = self._raw.info, self._raw.solution
+                x, y = sol.x, sol.y
+        finally:
+            if tight:
+                self.osqp.update_settings(eps_abs=_LOOSE_EPS, eps_rel=_LOOSE_EPS, max_iter=_LOOSE_MAX_ITER)
+        return x, y, int(info.iter), int(info.status_val), info.status
+
+
+def _run(solver: _Solver, problem: PlanningProblem, P, q, A, lower, upper, w0) -> tuple[np.ndarray, int]:
+    """Solve the set-up problem from (w0, y = 0) and finish on its active set (module docstring, 3).
 
     A loose, short OSQP run usually identifies the active set, and the exact
     refinement certifies the optimum; OSQP's own status does not matter then (on
     thin feasible sets ADMM may creep for thousands of iterations while its
-    iterate already has the right active set). Otherwise a tight, long run follows.
+    iterate already has the right active set). Otherwise a tight, long run follows,
+    continuing from OSQP's iterate. ``A`` is dense here (the refinement's KKT
+    system is small and dense).
     """
-    solver.warm_start(x=w0)
+    solver.warm_start(w0, np.zeros(A.shape[0]))
     iterations = 0
-    passes = ((_LOOSE_EPS, _LOOSE_MAX_ITER), (_TIGHT_EPS, _TIGHT_MAX_ITER))
-    for eps, max_iter in passes:
-        solver.update_settings(eps_abs=eps, eps_rel=eps, max_iter=max_iter)
-        res = solver.solve(raise_error=False)
-        iterations += int(res.info.iter)
-        status = res.info.status_val
+    for tight in (False, True):
+        x, y, it, status, status_text = solver.solve(tight)
+        iterations += it
         if status in (osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE, osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE):
             raise _infeasible(problem)
-        if np.all(np.isfinite(res.x)):
-            w, certified = _refine(P, q, A, lower, upper, res.x, res.y)
+        if np.all(np.isfinite(x)):
+            w, certified = _refine(P, q, A, lower, upper, x, y)
             if certified:
                 return w, iterations
     if status not in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE):
-        raise PlanError(f"limits: OSQP did not converge ({res.info.status})")
-    return res.x, iterations
-
-
-def _setup(P: np.ndarray, q: np.ndarray, A: sp.csr_matrix, lower: np.ndarray, upper: np.ndarray) -> osqp.OSQP:
-    # algebra named: otherwise each OSQP() probes (imports) the optional CUDA and MKL
-    # backends, about 0.1 ms per construction.
-    solver = osqp.OSQP(algebra="builtin")
-    solver.setup(
-        sp.csc_matrix(np.triu(P)), q, sp.csc_matrix(A), lower, upper,
-        verbose=False, eps_abs=_LOOSE_EPS, eps_rel=_LOOSE_EPS, polishing=False, max_iter=_LOOSE_MAX_ITER,
-    )
-    return solver
+        raise PlanError(f"limits: OSQP did not converge ({status_text})")
+    return x, iterations
 
 
 def _solve_per_axis(red: _Reduced, lim, problem: PlanningProblem) -> tuple[np.ndarray, int]:
-    """Independent axes: one OSQP set-up, three solves with new q and bounds."""
+    """Independent axes: one OSQP solver (cached per structure), three solves with new q and bounds."""
     _, W0, info = dposv(red.P, -red.q)
     if info != 0:
         raise PlanError("waypoints: the cost is not positive definite: too few boundary conditions")
     W = np.empty_like(W0)
     iterations = 0
-    solver = None
     A = _axis_rows(red, lim)
-    for a in range(3):
-        lower, upper = _axis_bounds(red, lim, a)
-        q = np.ascontiguousarray(red.q[:, a])  # OSQP's update reads raw memory: no strided views
-        if solver is None:
-            solver = _setup(red.P, q, A, lower, upper)
-        else:
-            solver.update(q=q, l=lower, u=upper)
-        W[:, a], it = _run(solver, problem, red.P, q, A, lower, upper, np.ascontiguousarray(W0[:, a]))
-        iterations += it
+    lower, upper = _axis_bounds(red, lim)
+    q = np.ascontiguousarray(red.q.T)  # (3, nz), one contiguous row per axis for OSQP's update
+    w0 = np.ascontiguousarray(W0.T)
+    st = red.structure
+    with st.lock:
+        solver = st.solver
+        fresh = solver is None
+        try:
+            if fresh:
+                solver = _Solver(st.p.matrix(red.P), q[0], st.a.matrix(A), lower[0], upper[0])
+            else:
+                # Same sparsity, new numbers, in the state a fresh set-up would have: OSQP
+                # recomputes its scaling from P, A and the current q on a matrix update, so q
+                # goes first (else the last problem's q would set it); rho back to its
+                # initial value (ADMM adapts it during a solve).
+                solver.update_vectors(q[0], lower[0], upper[0])
+                solver.update_matrices(st.p.data(red.P), st.a.data(A))
+                solver.reset_rho()
+            for a in range(3):
+                if a or not fresh:
+                    solver.update_vectors(q[a], lower[a], upper[a])
+                W[:, a], it = _run(solver, problem, red.P, q[a], A, lower[a], upper[a], w0[a])
+                iterations += it
+        except BaseException:
+            st.solver = None  # a solver left mid-way by an error is not reused
+            raise
+        st.solver = solver
     return W, iterations
 
 
 def _coupled_constraints(red: _Reduced, lim, vehicle: VehicleParams) -> tuple[sp.csr_matrix, np.ndarray, np.ndarray]:
     """All limits over the stacked unknowns [w_x, w_y, w_z], thrust included (module docstring)."""
     blocks, lo, hi = [], [], []
-    A = _axis_rows(red, lim)
+    A = sp.csr_matrix(_axis_rows(red, lim))
+    lower, upper = _axis_bounds(red, lim)
     for a in range(3):
-        lower, upper = _axis_bounds(red, lim, a)
         if A.shape[0]:
             e = sp.csr_matrix(([1.0], ([0], [a])), shape=(1, 3))
             blocks.append(sp.kron(e, A, format="csr"))
-            lo.append(lower)
-            hi.append(upper)
+            lo.append(lower[a])
+            hi.append(upper[a])
     g = vehicle.gravity_m_s2
-    D2, off2 = red.rows[2], red.offsets[2]
+    D2, off2 = sp.csr_matrix(red.rows[2]), red.offsets[2]
     zero = sp.csr_matrix(D2.shape)
     blocks.append(sp.hstack([zero, zero, D2], format="csr"))  # r''_z + g >= eps/m
     lo.append(vehicle.thrust_min_n / vehicle.mass_kg - g - off2[:, 2])
@@ -376,7 +585,7 @@ def _coupled_constraints(red: _Reduced, lim, vehicle: VehicleParams) -> tuple[sp
 
 
 def _solve_coupled(red: _Reduced, lim, vehicle: VehicleParams, problem: PlanningProblem) -> tuple[np.ndarray, int]:
-    """Thrust couples the axes: one problem in the stacked unknowns [w_x, w_y, w_z]."""
+    """Thrust couples the axes: one problem in the stacked unknowns [w_x, w_y, w_z] (own solver)."""
     nz = red.n
     A, lower, upper = _coupled_constraints(red, lim, vehicle)
     P = np.kron(np.eye(3), red.P)
@@ -384,12 +593,12 @@ def _solve_coupled(red: _Reduced, lim, vehicle: VehicleParams, problem: Planning
     _, w0, info = dposv(P, -q)
     if info != 0:
         raise PlanError("waypoints: the cost is not positive definite: too few boundary conditions")
-    solver = _setup(P, q, A, lower, upper)
-    w, iterations = _run(solver, problem, P, q, A, lower, upper, w0)
+    solver = _Solver(sp.csc_matrix(np.triu(P)), q, sp.csc_matrix(A), lower, upper)
+    w, iterations = _run(solver, problem, P, q, A.toarray(), lower, upper, w0)
     return w.reshape(3, nz).T, iterations
 
 
-def _refine(P: np.ndarray, q: np.ndarray, A: sp.csr_matrix, lower: np.ndarray, upper: np.ndarray,
+def _refine(P: np.ndarray, q: np.ndarray, A: np.ndarray, lower: np.ndarray, upper: np.ndarray,
             w: np.ndarray, y: np.ndarray, max_changes: int = 25) -> tuple[np.ndarray, bool]:
     """Exact optimum from OSQP's active set, with a KKT certificate (module docstring, 3).
 
@@ -399,35 +608,39 @@ def _refine(P: np.ndarray, q: np.ndarray, A: sp.csr_matrix, lower: np.ndarray, u
     steps: OSQP's guess is nearly right, but it may split one multiplier between
     two neighbouring sample points). Returns (w, True) once every inequality holds
     and every multiplier has the sign of its bound, the KKT conditions of this
-    convex QP; otherwise (OSQP's w, False).
+    convex QP; otherwise (OSQP's w, False). ``A`` is the dense (m, n) constraint
+    matrix. The KKT rows are taken in index order, so the result depends only on
+    the final active set, not on the path to it.
     """
     n = w.size
     scale = max(1.0, float(np.abs(y).max())) if y.size else 1.0
     active = {int(i): (1.0 if y[i] > 0 else -1.0) for i in np.flatnonzero(np.abs(y) > 1e-6 * scale)}
-    Adense = None
     for _ in range(max_changes):
-        idx = np.fromiter(active.keys(), dtype=int, count=len(active))
-        side = np.fromiter(active.values(), dtype=float, count=len(active))
-        if Adense is None:
-            Adense = A.toarray()
-        Ad = Adense[idx]
+        idx = np.array(sorted(active), dtype=np.intp)
+        side = np.array([active[i] for i in idx.tolist()])
         k = idx.size
+        Ad = A[idx]
         kkt = np.zeros((n + k, n + k))
         kkt[:n, :n] = P
         kkt[:n, n:] = Ad.T
         kkt[n:, :n] = Ad
         rhs = np.concatenate([-q, np.where(side > 0, upper[idx], lower[idx])])
-        try:
-            sol = np.linalg.solve(kkt, rhs)
-        except np.linalg.LinAlgError:
-            return w, False
+        _, _, sol, info = dgesv(kkt, rhs)  # LAPACK directly: np.linalg.solve's checks cost more
+        if info != 0:
+            # An exactly singular pivot here (dependent active rows, e.g. two thrust facets at
+            # one sample): numpy's LAPACK usually still returns a solution whose wrong-signed
+            # multiplier the next step drops; only if it too finds the system singular, give up.
+            try:
+                sol = np.linalg.solve(kkt, rhs)
+            except np.linalg.LinAlgError:
+                return w, False
         w_ref, mult = sol[:n], sol[n:]
         # OSQP's convention: a multiplier > 0 presses on the upper bound, < 0 on the lower.
         wrong = mult * side
         if k and wrong.min() < -1e-10 * scale:
             del active[int(idx[int(np.argmin(wrong))])]
             continue
-        Aw = Adense @ w_ref
+        Aw = A @ w_ref
         tol = 1e-9 * max(1.0, float(np.abs(Aw).max())) if Aw.size else 0.0
         over, under = Aw - upper, lower - Aw
         worst = np.maximum(over, under)
@@ -465,6 +678,8 @@ def _describe_limits(problem: PlanningProblem) -> str:
 def _check_pins_against_limits(problem: PlanningProblem, vehicle) -> None:
     """A pinned value outside its own bound makes the problem infeasible: say which."""
     lim = problem.limits
+    if not _any_pin_beyond_limits(problem, vehicle):
+        return
     for i, v in enumerate(problem.vertices):
         checks = [
             (1, "velocity", lim.velocity_m_s, "velocity_m_s"),
@@ -492,39 +707,98 @@ def _check_pins_against_limits(problem: PlanningProblem, vehicle) -> None:
                 )
 
 
-def _dense_check(traj: Trajectory, problem: PlanningProblem, vehicle, n_samples: int) -> tuple[LimitViolation, ...]:
+def _any_pin_beyond_limits(problem: PlanningProblem, vehicle) -> bool:
+    """Vectorized test of :func:`_check_pins_against_limits`' conditions (which then names the first)."""
+    lim = problem.limits
+    mask, values = problem.pin_mask(3), problem.pin_values(3)
+    bad = False
+    for k, bound in ((1, lim.velocity_m_s), (2, lim.acceleration_m_s2)):
+        if bound is not None:
+            bad |= bool(np.any(mask[:, k, None] & (np.abs(values[:, k]) > bound + 1e-12)))
+    p = values[:, 0]
+    if lim.position_min_m is not None:
+        bad |= bool(np.any(mask[:, 0, None] & (p < lim.position_min_m)))
+    if lim.position_max_m is not None:
+        bad |= bool(np.any(mask[:, 0, None] & (p > lim.position_max_m)))
+    if vehicle is not None and mask[:, 2].any():
+        t = values[mask[:, 2], 2] + np.array([0.0, 0.0, vehicle.gravity_m_s2])
+        u1 = vehicle.mass_kg * np.linalg.norm(t, axis=1)
+        bad |= bool(np.any((u1 < vehicle.thrust_min_n) | (u1 > vehicle.thrust_max_n)))
+    return bad
+
+
+def _grid_derivatives(times_s: np.ndarray, coeffs: np.ndarray, t: np.ndarray, orders) -> dict[int, np.ndarray]:
+    """{k: (N, 3) k-th time derivative of position at the sorted times t}, m/s^k.
+
+    The same polynomials as ``Trajectory.position_derivative`` (segment i on
+    [t_i, t_i+1), the last one closed, tau = (t - t_i) / T_i), evaluated with one
+    small matrix product per segment and order on the powers of tau.
+    """
+    n, d1, _ = coeffs.shape
+    T = np.diff(times_s)
+    # t is sorted: segment i's points are one slice (the grid's start is times_s[0]).
+    starts = np.searchsorted(t, times_s[:-1], side="left")
+    starts[0] = 0
+    cuts = starts.tolist() + [t.size]
+    seg = np.repeat(np.arange(n), np.diff(cuts))
+    tau = (t - times_s[seg]) / T[seg]
+    powers = np.empty((d1, t.size))  # powers[j] = tau^j, row by row (contiguous; np.vander is slower)
+    powers[0] = 1.0
+    for j in range(1, d1):
+        np.multiply(powers[j - 1], tau, out=powers[j])
+    out = {}
+    for k in orders:
+        Dk = coeffs[:, k:, :] * derivative_factors(d1 - 1, k)[k:, None] * (T ** -float(k))[:, None, None]
+        vals = np.empty((t.size, 3))
+        for i in range(n):
+            a, b = cuts[i], cuts[i + 1]
+            np.matmul(powers[: d1 - k, a:b].T, Dk[i], out=vals[a:b])
+        out[k] = vals
+    return out
+
+
+def _dense_check(times_s: np.ndarray, coeffs: np.ndarray, problem: PlanningProblem, vehicle, n_samples: int) -> tuple[LimitViolation, ...]:
     """Check every limit on a grid 10x denser than the sample points; first violation of each."""
     lim = problem.limits
-    t = np.linspace(traj.start_time_s, traj.end_time_s, 10 * n_samples + 1)
+    t = np.linspace(times_s[0], times_s[-1], 10 * n_samples + 1)
     out: list[LimitViolation] = []
     tol = 1e-6
+    orders = []
+    if lim.velocity_m_s is not None:
+        orders.append(1)
+    if lim.acceleration_m_s2 is not None or vehicle is not None:
+        orders.append(2)
+    if lim.position_min_m is not None or lim.position_max_m is not None:
+        orders.append(0)
+    if not orders:
+        return ()
+    d = _grid_derivatives(times_s, coeffs, t, orders)
 
-    def first(values: np.ndarray, bound: np.ndarray, name: str, upper: bool = True) -> None:
+    def check(values: np.ndarray, bound: np.ndarray, names: list[str], upper: bool = True) -> None:
+        """values (N, m) against bound (m,): the first violation of each column, in column order."""
         bad = values > bound + tol if upper else values < bound - tol
-        if np.any(bad):
-            i = int(np.argmax(bad))
-            out.append(LimitViolation(float(t[i]), name, float(values[i]), float(bound if np.ndim(bound) == 0 else bound[i])))
+        if not bad.any():  # the usual case: one test for all columns
+            return
+        for j in np.flatnonzero(bad.any(axis=0)):
+            i = int(np.argmax(bad[:, j]))
+            out.append(LimitViolation(float(t[i]), names[j], float(values[i, j]), float(bound[j])))
 
     axes = "xyz"
     if lim.velocity_m_s is not None:
-        v = traj.position_derivative(t, 1)
-        for a in range(3):
-            first(np.abs(v[:, a]), lim.velocity_m_s[a], f"|velocity {axes[a]}| m/s")
-    acc = traj.position_derivative(t, 2) if (lim.acceleration_m_s2 is not None or vehicle is not None) else None
+        check(np.abs(d[1]), lim.velocity_m_s, [f"|velocity {a}| m/s" for a in axes])
     if lim.acceleration_m_s2 is not None:
-        for a in range(3):
-            first(np.abs(acc[:, a]), lim.acceleration_m_s2[a], f"|acceleration {axes[a]}| m/s^2")
+        check(np.abs(d[2]), lim.acceleration_m_s2, [f"|acceleration {a}| m/s^2" for a in axes])
     if lim.position_min_m is not None or lim.position_max_m is not None:
-        p = traj.position_derivative(t, 0)
+        p = d[0]
         for a in range(3):
             if lim.position_max_m is not None:
-                first(p[:, a], lim.position_max_m[a], f"position {axes[a]} m")
+                check(p[:, a : a + 1], lim.position_max_m[a : a + 1], [f"position {axes[a]} m"])
             if lim.position_min_m is not None:
-                first(p[:, a], lim.position_min_m[a], f"position {axes[a]} m", upper=False)
+                check(p[:, a : a + 1], lim.position_min_m[a : a + 1], [f"position {axes[a]} m"], upper=False)
     if vehicle is not None:
-        acc = acc.copy()
+        acc = d[2].copy()
         acc[:, 2] += vehicle.gravity_m_s2
-        u1 = vehicle.mass_kg * np.linalg.norm(acc, axis=1)
-        first(u1, vehicle.thrust_max_n, "thrust N")
-        first(u1, vehicle.thrust_min_n, "thrust N", upper=False)
+        u1 = (vehicle.mass_kg * np.linalg.norm(acc, axis=1))[:, None]
+        check(u1, np.array([vehicle.thrust_max_n]), ["thrust N"])
+        check(u1, np.array([vehicle.thrust_min_n]), ["thrust N"], upper=False)
     return tuple(out)
