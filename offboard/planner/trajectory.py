@@ -10,11 +10,10 @@ times. Pure math, no I/O.
 
 from __future__ import annotations
 
-import bisect
-
 from dataclasses import dataclass, field
 from enum import IntEnum
 
+import numba
 import numpy as np
 
 from offboard.planner.polynomial import cost_matrix, derivative_factors
@@ -104,9 +103,9 @@ class Trajectory:
 
         ``P[i, j, 3 k + d]`` is the coefficient of ``tau^j`` in the k-th time
         derivative of position axis d on segment i, ``c[i, j + k, d] (j + k)!/j! T_i^-k``
-        (zero past the degree), so all five derivatives of all three axes come from
-        one product of the powers of tau with ``P[i]``. ``Y[i, j, k]`` is the same for
-        yaw (orders 0..2).
+        (zero past the degree), so all five derivatives of all three axes are 15
+        polynomials in tau on ``P[i]`` (Horner's rule in :meth:`sample`, powers of tau
+        in the derivative accessors). ``Y[i, j, k]`` is the same for yaw (orders 0..2).
         """
         if self._tables is None:
             deg, ydeg = self.degree, self.yaw_degree
@@ -123,7 +122,7 @@ class Trajectory:
             exps = np.arange(max(deg, ydeg) + 1, dtype=float)
             P = np.ascontiguousarray(P.transpose(0, 2, 1, 3).reshape(n, deg + 1, 15))
             Y = np.ascontiguousarray(Y.transpose(0, 2, 1))
-            self._tables = (P, Y, exps, self.times_s.tolist())
+            self._tables = (P, Y, exps, np.ascontiguousarray(self.times_s, dtype=float))
         return self._tables
 
     @property
@@ -217,25 +216,25 @@ class Trajectory:
 
         With ``clamp`` (default) times outside the trajectory hold its end points.
         """
-        P, Y, exps, breaks = self._derivative_tables()
+        P, Y, _, breaks = self._derivative_tables()
         if np.ndim(t_s) == 0:
             t = float(t_s)
             if clamp:
-                t = min(max(t, breaks[0]), breaks[-1])
-            i = min(max(bisect.bisect_right(breaks, t) - 1, 0), len(breaks) - 2)
-            tau = (t - breaks[i]) / (breaks[i + 1] - breaks[i])
-            powers = tau**exps
-            v = (powers[: self.degree + 1] @ P[i]).reshape(5, 3)  # position .. snap
-            y = powers[: self.yaw_degree + 1] @ Y[i]  # yaw, rate, acceleration
-            return FlatOutput(t, v[0], v[1], v[2], v[3], v[4], float(y[0]), float(y[1]), float(y[2]))
-        t = np.asarray(t_s, dtype=float)
-        if clamp:
-            t = np.clip(t, breaks[0], breaks[-1])
-        seg, tau = self._locate(t)
-        powers = (tau[:, None] ** exps)[:, None, :]
-        v = np.matmul(powers[:, :, : self.degree + 1], P[seg]).reshape(-1, 5, 3)
-        y = np.matmul(powers[:, :, : self.yaw_degree + 1], Y[seg])[:, 0, :]
-        return FlatOutput(t, v[:, 0], v[:, 1], v[:, 2], v[:, 3], v[:, 4], y[:, 0], y[:, 1], y[:, 2])
+                t = min(max(t, self.start_time_s), self.end_time_s)
+            v = np.empty((1, 15))
+            yaw, rate, acc = _sample_one(P, Y, breaks, t, v)
+            v = v.reshape(5, 3)
+            return FlatOutput(t, v[0], v[1], v[2], v[3], v[4], yaw, rate, acc)
+        t_in = np.asarray(t_s, dtype=float)
+        shape = t_in.shape
+        if t_in.ndim != 1 or not t_in.flags.c_contiguous:
+            t_in = np.ascontiguousarray(t_in.reshape(-1))
+        t, v, y = np.empty(t_in.size), np.empty((t_in.size, 15)), np.empty((3, t_in.size))
+        _sample_many(P, Y, breaks, t_in, clamp, t, v, y)
+        v = v.reshape(shape + (5, 3))
+        if len(shape) != 1:
+            t, y = t.reshape(shape), y.reshape((3,) + shape)
+        return FlatOutput(t, v[..., 0, :], v[..., 1, :], v[..., 2, :], v[..., 3, :], v[..., 4, :], y[0], y[1], y[2])
 
     def snap_cost_by_quadrature(self, points_per_segment: int = 64) -> float:
         """eq. (29) summed over x, y, z by Gauss-Legendre quadrature (independent of ``cost``)."""
@@ -264,3 +263,54 @@ class Trajectory:
                 for s in self.segments
             ],
         }
+
+
+# --- compiled evaluation (numba): Horner's rule on the tables of _derivative_tables ---
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _eval_at(P, Y, breaks, t, acc, v, y, row):  # pragma: no cover (compiled)
+    """Position..snap into ``v[row]`` (15,: column 3 k + d is derivative k of axis d) and yaw,
+    rate, acceleration into ``y[:, row]`` at time t, s (segment by bisection; outside the
+    breaks the end segments extend).
+
+    Horner's rule over the 15 columns of ``P[i]`` at once, in the scratch ``acc`` (15,):
+    15 independent chains, not 15 dependent ones in a row."""
+    n = P.shape[0]
+    i = np.searchsorted(breaks, t, side="right") - 1
+    i = min(max(i, 0), n - 1)
+    tau = (t - breaks[i]) / (breaks[i + 1] - breaks[i])
+    top = P.shape[1] - 1
+    for c in range(15):
+        acc[c] = P[i, top, c]
+    for j in range(top - 1, -1, -1):
+        for c in range(15):
+            acc[c] = acc[c] * tau + P[i, j, c]
+    for c in range(15):
+        v[row, c] = acc[c]
+    for k in range(3):
+        a = 0.0
+        for j in range(Y.shape[1] - 1, -1, -1):
+            a = a * tau + Y[i, j, k]
+        y[k, row] = a
+
+
+@numba.njit(cache=True, nogil=True)
+def _sample_many(P, Y, breaks, t_in, clamp, t, v, y):  # pragma: no cover (compiled)
+    """``v`` (N, 15), ``y`` (3, N) at the N times ``t_in``, s; the times used (clamped to
+    the breaks if ``clamp``) into ``t``."""
+    acc = np.empty(15)
+    for row in range(t_in.shape[0]):
+        x = t_in[row]
+        if clamp:
+            x = min(max(x, breaks[0]), breaks[-1])
+        t[row] = x
+        _eval_at(P, Y, breaks, x, acc, v, y, row)
+
+
+@numba.njit(cache=True, nogil=True)
+def _sample_one(P, Y, breaks, t, v):  # pragma: no cover (compiled)
+    """``v`` (1, 15) at time t, s; returns (yaw, yaw rate, yaw acceleration)."""
+    y = np.empty((3, 1))
+    _eval_at(P, Y, breaks, t, np.empty(15), v, y, 0)
+    return y[0, 0], y[1, 0], y[2, 0]
