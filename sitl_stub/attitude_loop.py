@@ -169,6 +169,13 @@ class InnerLoop:
         self._attitude_demand: AttitudeDemand | None = None
         self._attitude_R_d = np.eye(3)
         self._attitude_omega_d = _ZERO3
+        self._attitude_R_d9: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+        self._attitude_omega_d3: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        # the se3 law's constants as plain floats, for wrench_floats
+        self._se3_floats = params.law == "se3"
+        self._J9 = tuple(float(x) for x in np.asarray(vehicle.inertia_kg_m2, dtype=float).reshape(-1))
+        self._k_R3 = tuple(float(x) for x in self.k_R)
+        self._k_Omega3 = tuple(float(x) for x in self.k_Omega)
 
     @property
     def last_attitude_q_enu_flu(self) -> np.ndarray:
@@ -203,9 +210,7 @@ class InnerLoop:
         elif isinstance(demand, AttitudeDemand):
             self._vel_integral[:] = 0.0
             if demand is not self._attitude_demand:
-                self._attitude_demand = demand
-                self._attitude_R_d = frames.quat_to_rotmat(demand.attitude_q_enu_flu)
-                self._attitude_omega_d = np.asarray(demand.body_rate_ff_flu_rad_s, dtype=float)
+                self._take_attitude_demand(demand)
             R_d, omega_d = self._attitude_R_d, self._attitude_omega_d
             thrust_n = demand.thrust_n
         elif isinstance(demand, RateDemand):
@@ -224,6 +229,95 @@ class InnerLoop:
             return thrust_n, np.asarray(M, dtype=float)
         rate_sp = self._px4_attitude(R, R_d) + omega_d
         return thrust_n, self._rate_law(dt_s, omega, rate_sp)
+
+    def _take_attitude_demand(self, demand: AttitudeDemand) -> None:
+        """Convert a new attitude demand once (R_d and feed-forward rates, as arrays and as floats)."""
+        self._attitude_demand = demand
+        w, x, y, z = (float(c) for c in demand.attitude_q_enu_flu)
+        # R(q) on floats, the arithmetic of frames.quat_to_rotmat
+        xx, yy, zz = x * x, y * y, z * z
+        xy, xz, yz = x * y, x * z, y * z
+        wx, wy, wz = w * x, w * y, w * z
+        r9 = (
+            1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy),
+            2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx),
+            2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy),
+        )  # fmt: skip
+        self._attitude_R_d9 = r9
+        self._attitude_R_d = np.array(r9).reshape(3, 3)
+        self._attitude_omega_d = np.asarray(demand.body_rate_ff_flu_rad_s, dtype=float)
+        self._attitude_omega_d3 = tuple(self._attitude_omega_d.tolist())
+
+    def wrench_floats(self, dt_s: float, t_s: float, x, demand) -> tuple[float, tuple[float, float, float]] | None:
+        """:meth:`wrench` with the state as 13 plain floats, the simulator's per-step path.
+
+        ``x = (px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz)``: body origin, ENU, m and m/s;
+        attitude FLU -> ENU; body rates FLU, rad/s (``t_s``: its time, s). The se3 law answering an
+        :class:`AttitudeDemand` (offboard flight) runs on floats, the arithmetic of
+        :func:`offboard.control.se3.attitude_moments` without its numpy boundary (about 10 us per
+        step at 1 kHz); every other demand and law goes through :meth:`wrench` with a
+        :class:`VehicleState` built from ``x``. Moments come back as 3 floats (N m, FLU).
+        """
+        if type(demand) is not AttitudeDemand or not self._se3_floats:
+            return self.wrench(
+                dt_s, VehicleState(t_s, np.array(x[0:3]), np.array(x[3:6]), np.array(x[6:10]), np.array(x[10:13])),
+                demand,
+            )
+        vi = self._vel_integral
+        if vi[0] or vi[1] or vi[2]:  # as wrench(): the position loop's integrator is reset
+            vi[:] = 0.0
+        if demand is not self._attitude_demand:
+            self._take_attitude_demand(demand)
+        self._last_R_d = self._attitude_R_d
+        self.last_body_rate_flu_rad_s = self._attitude_omega_d
+        thrust_n = demand.thrust_n
+        self.last_thrust_n = thrust_n
+        _, _, _, _, _, _, qw, qx, qy, qz, w1, w2, w3 = x
+        # R(q), body -> world, as frames.quat_to_rotmat
+        xx, yy, zz = qx * qx, qy * qy, qz * qz
+        xy, xz, yz = qx * qy, qx * qz, qy * qz
+        wx, wy, wz = qw * qx, qw * qy, qw * qz
+        a00, a01, a02 = 1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)
+        a10, a11, a12 = 2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)
+        a20, a21, a22 = 2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)
+        d00, d01, d02, d10, d11, d12, d20, d21, d22 = self._attitude_R_d9
+        o1, o2, o3 = self._attitude_omega_d3
+        j00, j01, j02, j10, j11, j12, j20, j21, j22 = self._J9
+        kr1, kr2, kr3 = self._k_R3
+        kw1, kw2, kw3 = self._k_Omega3
+        # E = R_d^T R; e_R of eq. (57); R^T R_d Omega_d; e_Omega of eq. (58)
+        e00 = d00 * a00 + d10 * a10 + d20 * a20
+        e01 = d00 * a01 + d10 * a11 + d20 * a21
+        e02 = d00 * a02 + d10 * a12 + d20 * a22
+        e10 = d01 * a00 + d11 * a10 + d21 * a20
+        e11 = d01 * a01 + d11 * a11 + d21 * a21
+        e12 = d01 * a02 + d11 * a12 + d21 * a22
+        e20 = d02 * a00 + d12 * a10 + d22 * a20
+        e21 = d02 * a01 + d12 * a11 + d22 * a21
+        e22 = d02 * a02 + d12 * a12 + d22 * a22
+        er1 = 0.5 * (e21 - e12)
+        er2 = 0.5 * (e02 - e20)
+        er3 = 0.5 * (e10 - e01)
+        v1 = e00 * o1 + e10 * o2 + e20 * o3
+        v2 = e01 * o1 + e11 * o2 + e21 * o3
+        v3 = e02 * o1 + e12 * o2 + e22 * o3
+        ew1, ew2, ew3 = w1 - v1, w2 - v2, w3 - v3
+        # Omega x J Omega, and Omega^ (R^T R_d Omega_d) (no angular-acceleration feed-forward here)
+        jw1 = j00 * w1 + j01 * w2 + j02 * w3
+        jw2 = j10 * w1 + j11 * w2 + j12 * w3
+        jw3 = j20 * w1 + j21 * w2 + j22 * w3
+        g1 = w2 * jw3 - w3 * jw2
+        g2 = w3 * jw1 - w1 * jw3
+        g3 = w1 * jw2 - w2 * jw1
+        h1 = w2 * v3 - w3 * v2
+        h2 = w3 * v1 - w1 * v3
+        h3 = w1 * v2 - w2 * v1
+        # eq. (59)
+        return thrust_n, (
+            -kr1 * er1 - kw1 * ew1 + g1 - (j00 * h1 + j01 * h2 + j02 * h3),
+            -kr2 * er2 - kw2 * ew2 + g2 - (j10 * h1 + j11 * h2 + j12 * h3),
+            -kr3 * er3 - kw3 * ew3 + g3 - (j20 * h1 + j21 * h2 + j22 * h3),
+        )
 
     # --- PX4-style law ---------------------------------------------------------
 

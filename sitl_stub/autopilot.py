@@ -309,8 +309,8 @@ class AttitudeSetpoint:
     Attributes:
         time_boot_ms: the sender's timestamp, ms (the lockstep contract uses it).
         type_mask: ATTITUDE_TARGET_TYPEMASK bits.
-        q_ned_frd: attitude quaternion [w, x, y, z], FRD body -> NED world.
-        body_rate_frd_rad_s: roll, pitch, yaw rate, FRD, rad/s.
+        q_ned_frd: attitude quaternion [w, x, y, z], FRD body -> NED world (4 floats or an array).
+        body_rate_frd_rad_s: roll, pitch, yaw rate, FRD, rad/s (3 floats or an array).
         thrust_normalized: collective thrust in [0, 1].
         thrust_body: the MAVLink 2 extension ``thrust_body`` (normalized, FRD), used with
             type_mask bit 32 (THRUST_BODY_SET); ``None`` when absent.
@@ -318,10 +318,10 @@ class AttitudeSetpoint:
 
     time_boot_ms: int
     type_mask: int
-    q_ned_frd: np.ndarray
-    body_rate_frd_rad_s: np.ndarray
+    q_ned_frd: tuple[float, float, float, float] | np.ndarray
+    body_rate_frd_rad_s: tuple[float, float, float] | np.ndarray
     thrust_normalized: float
-    thrust_body: np.ndarray | None = None
+    thrust_body: tuple[float, float, float] | np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -442,6 +442,32 @@ class PositionDemand:
 
 
 Demand = IdleDemand | AttitudeDemand | RateDemand | PositionDemand
+
+
+_SQRT_HALF = math.sqrt(0.5)
+
+
+def quat_ned_frd_to_enu_flu_floats(qw: float, qx: float, qy: float, qz: float) -> tuple[float, float, float, float]:
+    """:func:`offboard.frames.quat_ned_frd_to_enu_flu` on 4 floats (the autopilot's per-setpoint path).
+
+    ``q_enu_flu = q_(ned->enu) * q_ned_frd * q_(flu->frd)`` with ``q_(ned->enu) = (0, s, s, 0)``,
+    ``s = sqrt(1/2)``, and ``q_(flu->frd) = (0, 1, 0, 0)``, multiplied out; normalized with ``w >= 0``.
+    Raises ValueError for a quaternion with no direction, as the numpy version.
+    """
+    s = _SQRT_HALF
+    # a = (0, s, s, 0) * q
+    aw = -s * qx - s * qy
+    ax = s * qw + s * qz
+    ay = s * qw - s * qz
+    az = s * qy - s * qx
+    # a * (0, 1, 0, 0)
+    w, x, y, z = -ax, aw, az, -ay
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not n > 1e-12 or not math.isfinite(n):
+        raise ValueError(f"quaternion {[qw, qx, qy, qz]} has no direction (norm {n})")
+    if w < 0.0:
+        n = -n
+    return (w / n, x / n, y / n, z / n)
 
 
 def _used_fields_finite(sp: AttitudeSetpoint, yaw_rate_only: bool) -> bool:
@@ -640,9 +666,11 @@ class Autopilot:
         body_rates = not mask & TYPEMASK_ROLL_RATE_IGNORE and not mask & TYPEMASK_PITCH_RATE_IGNORE
         if not (attitude or body_rates):
             return
-        q = np.asarray(sp.q_ned_frd, dtype=float)
-        if attitude and (not np.all(np.isfinite(q)) or float(q @ q) < 1e-6):
-            return  # an attitude that is no rotation cannot be flown
+        if attitude:
+            qw, qx, qy, qz = sp.q_ned_frd  # plain floats: numpy on a 4-vector costs more than the test
+            finite = math.isfinite(qw) and math.isfinite(qx) and math.isfinite(qy) and math.isfinite(qz)
+            if not finite or qw * qw + qx * qx + qy * qy + qz * qz < 1e-6:
+                return  # an attitude that is no rotation cannot be flown
         yaw_rate_only = attitude and self.params.attitude_rate_feedforward == "yaw"
         if not _used_fields_finite(sp, yaw_rate_only):
             return  # a NaN or infinite rate or thrust the demand would use must not reach the physics
@@ -683,8 +711,8 @@ class Autopilot:
     def update(
         self,
         t_s: float,
-        position_enu_m: np.ndarray,
-        velocity_enu_m_s: np.ndarray,
+        position_enu_m: np.ndarray | tuple[float, float, float],
+        velocity_enu_m_s: np.ndarray | tuple[float, float, float],
         yaw_rad: float,
         on_ground: bool,
     ) -> Demand:
@@ -692,13 +720,15 @@ class Autopilot:
 
         Args:
             t_s: simulated time, s.
-            position_enu_m, velocity_enu_m_s: the estimate, ENU.
+            position_enu_m, velocity_enu_m_s: the estimate, ENU, m and m/s (arrays, or 3 floats as the
+                simulator passes them on its per-step path).
             yaw_rad: heading about ENU z, rad.
             on_ground: ground contact (the physics' touchdown), the land detector's input.
         """
         self._t_s = t_s
-        self._position_enu_m = np.asarray(position_enu_m, dtype=float)
-        self._velocity_enu_m_s = np.asarray(velocity_enu_m_s, dtype=float)
+        # kept as given (an array or a tuple of floats): read by index, copied into arrays where kept
+        self._position_enu_m = position_enu_m
+        self._velocity_enu_m_s = velocity_enu_m_s
         self._yaw_rad = float(yaw_rad)
         self._update_vision(t_s)
         self._update_land_detector(t_s, on_ground)
@@ -833,7 +863,7 @@ class Autopilot:
             return
         self.nav_state = state
         # position setpoint captured on entry, as PX4's hold and land do
-        self._hold = _Hold(self._position_enu_m.copy(), self._yaw_rad)
+        self._hold = _Hold(np.array(self._position_enu_m, dtype=float), self._yaw_rad)
 
     def _arm(self, t_s: float) -> MAV_RESULT:
         if self.armed:
@@ -848,7 +878,7 @@ class Autopilot:
         self.killed = False
         self._armed_at_s = t_s
         self._taken_off_since_arming = False
-        self._hold = _Hold(self._position_enu_m.copy(), self._yaw_rad)
+        self._hold = _Hold(np.array(self._position_enu_m, dtype=float), self._yaw_rad)
         self._text(6, "Armed by external command")
         return MAV_RESULT.ACCEPTED
 
@@ -993,7 +1023,7 @@ class Autopilot:
                 demand = self._offboard_demand(self.last_setpoint)
                 self._offboard_cache = (self.last_setpoint, self.params, demand)
             return demand
-        hold = self._hold or _Hold(self._position_enu_m.copy(), self._yaw_rad)
+        hold = self._hold or _Hold(np.array(self._position_enu_m, dtype=float), self._yaw_rad)
         if s is NavState.AUTO_TAKEOFF:
             target_z = self._takeoff_target_z_m if self._takeoff_target_z_m is not None else hold.position_enu_m[2]
             pos = np.array([hold.position_enu_m[0], hold.position_enu_m[1], target_z])
@@ -1016,19 +1046,15 @@ class Autopilot:
         else:
             thrust = sp.thrust_normalized
         thrust_n = float(self._to_newtons(min(max(thrust, 0.0), 1.0)))
-        rates_frd = np.array(
-            [
-                0.0 if sp.type_mask & TYPEMASK_ROLL_RATE_IGNORE else sp.body_rate_frd_rad_s[0],
-                0.0 if sp.type_mask & TYPEMASK_PITCH_RATE_IGNORE else sp.body_rate_frd_rad_s[1],
-                0.0 if sp.type_mask & TYPEMASK_YAW_RATE_IGNORE else sp.body_rate_frd_rad_s[2],
-            ],
-            dtype=float,
-        )
+        # FRD -> FLU is (x, -y, -z) (frames.frd_to_flu); plain floats, once per setpoint
+        p, q, r = sp.body_rate_frd_rad_s
+        p = 0.0 if mask & TYPEMASK_ROLL_RATE_IGNORE else float(p)
+        q = 0.0 if mask & TYPEMASK_PITCH_RATE_IGNORE else float(q)
+        r = 0.0 if mask & TYPEMASK_YAW_RATE_IGNORE else float(r)
         if mask & TYPEMASK_ATTITUDE_IGNORE:
-            return RateDemand(frames.frd_to_flu(rates_frd), thrust_n)
+            return RateDemand(np.array([p, -q, -r]), thrust_n)
         if self.params.attitude_rate_feedforward == "yaw":
-            rates_frd[:2] = 0.0  # PX4: the attitude controller takes only the yaw rate as feed-forward
-        rates_flu = frames.frd_to_flu(rates_frd)
-        q_enu_flu = frames.quat_ned_frd_to_enu_flu(np.asarray(sp.q_ned_frd, dtype=float))
-        return AttitudeDemand(q_enu_flu, rates_flu, thrust_n)
+            p = q = 0.0  # PX4: the attitude controller takes only the yaw rate as feed-forward
+        q_enu_flu = quat_ned_frd_to_enu_flu_floats(*sp.q_ned_frd)
+        return AttitudeDemand(np.array(q_enu_flu), np.array([p, -q, -r]), thrust_n)
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import os
 import socket
+import struct
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +39,8 @@ __all__ = [
     "encode_telemetry",
     "decode_command",
     "decode_attitude_target",
+    "decode_set_attitude_target_frame",
+    "AttitudeTargetFrame",
     "decode_odometry",
     "load_signing_key",
     "statustext_messages",
@@ -46,6 +49,83 @@ __all__ = [
 ]
 
 UNSIGNED_ALLOWED = frozenset({mavlink2.MAVLINK_MSG_ID_HEARTBEAT, mavlink2.MAVLINK_MSG_ID_RADIO_STATUS})
+
+
+# --- SET_ATTITUDE_TARGET by hand ------------------------------------------------------------------
+# The lockstep loop receives one SET_ATTITUDE_TARGET per mocap tick; pymavlink's parser (prefix search,
+# header and message objects) takes ~15 us for it, struct and one CRC ~2 us. The layout comes from
+# pymavlink's own message class, so the two cannot disagree on it.
+
+_SAT = mavlink2.MAVLink_set_attitude_target_message
+_SAT_FIELDS = ["time_boot_ms", "q", "body_roll_rate", "body_pitch_rate", "body_yaw_rate", "thrust",
+               "target_system", "target_component", "type_mask"]  # fmt: skip
+#: the dialect's wire order; with the MAVLink 2 extension ``thrust_body`` (float[3]) after ``type_mask``
+_SAT_THRUST_BODY = list(_SAT.ordered_fieldnames) == _SAT_FIELDS + ["thrust_body"]
+_SAT_LAYOUT_KNOWN = _SAT_THRUST_BODY or list(_SAT.ordered_fieldnames) == _SAT_FIELDS
+_SAT_UNPACK = _SAT.unpacker.unpack
+_SAT_SIZE = _SAT.unpacker.size
+_SAT_CRC_EXTRA = bytes([_SAT.crc_extra])  # 49 for message 82
+_X25 = mavlink2.x25crc
+
+
+class AttitudeTargetFrame:
+    """An unsigned SET_ATTITUDE_TARGET decoded by :func:`decode_set_attitude_target_frame`.
+
+    Carries the fields (pymavlink's names; ``q`` and ``thrust_body`` as tuples, ``thrust_body``
+    ``None`` when the dialect has no such extension) and the accessors of a pymavlink message that
+    the stub reads, so the loop treats both alike.
+    """
+
+    __slots__ = ("time_boot_ms", "q", "body_roll_rate", "body_pitch_rate", "body_yaw_rate", "thrust",
+                 "target_system", "target_component", "type_mask", "thrust_body", "_seq", "_src")  # fmt: skip
+
+    def get_type(self) -> str:
+        return "SET_ATTITUDE_TARGET"
+
+    def get_msgId(self) -> int:
+        return _SAT.id
+
+    def get_seq(self) -> int:
+        return self._seq
+
+    def get_srcSystem(self) -> int:
+        return self._src[0]
+
+    def get_srcComponent(self) -> int:
+        return self._src[1]
+
+
+def decode_set_attitude_target_frame(data: bytes) -> AttitudeTargetFrame | bool | None:
+    """Decode a datagram that is exactly one unsigned MAVLink 2 SET_ATTITUDE_TARGET frame.
+
+    Returns the frame, ``False`` if it is one but its CRC (with CRC_EXTRA 49) is wrong (pymavlink
+    would drop it as bad data), or ``None`` for anything else (signed, another message, MAVLink 1,
+    several frames or a partial one): the caller hands those to pymavlink. As pymavlink, a payload
+    shortened by MAVLink 2's trailing-zero truncation is padded with zeros, and bytes beyond the
+    dialect's layout are ignored.
+    """
+    n = len(data)
+    if (
+        n < 12 or data[0] != 0xFD or data[2] != 0  # MAVLink 2, no incompat flag (unsigned)
+        or data[7] != 82 or data[8] or data[9]  # message id 82, 24-bit little-endian
+        or n != data[1] + 12 or not _SAT_LAYOUT_KNOWN  # exactly one frame: header 10 + payload + CRC 2
+    ):  # fmt: skip
+        return None
+    if _X25(data[1:-2] + _SAT_CRC_EXTRA).crc != data[-2] | (data[-1] << 8):
+        return False
+    payload = data[10:-2]
+    if len(payload) < _SAT_SIZE:
+        payload += bytes(_SAT_SIZE - len(payload))
+    t = _SAT_UNPACK(payload[:_SAT_SIZE])
+    f = AttitudeTargetFrame()
+    f.time_boot_ms = t[0]
+    f.q = t[1:5]
+    f.body_roll_rate, f.body_pitch_rate, f.body_yaw_rate, f.thrust = t[5:9]
+    f.target_system, f.target_component, f.type_mask = t[9:12]
+    f.thrust_body = t[12:15] if _SAT_THRUST_BODY else None
+    f._seq = data[4]
+    f._src = (data[5], data[6])
+    return f
 
 # PX4 "onboard" mode stream rates (mavlink_main.cpp, MAVLINK_MODE_ONBOARD), Hz.
 DEFAULT_RATES_HZ: dict[str, float] = {
@@ -150,8 +230,15 @@ class UdpLink:
         self.write(msg.pack(self.mav))
 
     def receive(self) -> list:
-        """Every complete, accepted message waiting on the socket (non-blocking)."""
+        """Every complete, accepted message waiting on the socket (non-blocking).
+
+        On an unsigned link, a datagram holding exactly one SET_ATTITUDE_TARGET (the lockstep
+        answer) is decoded by hand (:func:`decode_set_attitude_target_frame`, an
+        :class:`AttitudeTargetFrame`) when pymavlink's parser holds no partial frame; everything
+        else, and every message of a signed link, goes through pymavlink.
+        """
         out = []
+        fast = self.mav.signing.secret_key is None
         while True:
             try:
                 data, _addr = self.sock.recvfrom(65535)
@@ -159,6 +246,13 @@ class UdpLink:
                 break
             except OSError:
                 break
+            if fast and data[:1] == b"\xfd" and self.mav.buf_len() == 0:
+                f = decode_set_attitude_target_frame(data)
+                if f is not None:
+                    if f:  # False: bad CRC, dropped as pymavlink drops bad data
+                        self.received_count += 1
+                        out.append(f)
+                    continue
             try:
                 msgs = self.mav.parse_buffer(data) or []
             except mavlink2.MAVError:
@@ -492,14 +586,17 @@ def decode_command(msg) -> CommandLong:
 
 
 def decode_attitude_target(msg) -> AttitudeSetpoint:
+    """SET_ATTITUDE_TARGET (pymavlink's message or an :class:`AttitudeTargetFrame`) as an
+    :class:`AttitudeSetpoint`, still NED/FRD; vectors as tuples of floats."""
     tb = getattr(msg, "thrust_body", None)
+    q = msg.q
     return AttitudeSetpoint(
         int(msg.time_boot_ms),
         int(msg.type_mask),
-        np.array(msg.q, dtype=float),
-        np.array([msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate], dtype=float),
+        (float(q[0]), float(q[1]), float(q[2]), float(q[3])),
+        (float(msg.body_roll_rate), float(msg.body_pitch_rate), float(msg.body_yaw_rate)),
         float(msg.thrust),
-        None if tb is None else np.array(tb, dtype=float),
+        None if tb is None else (float(tb[0]), float(tb[1]), float(tb[2])),
     )
 
 

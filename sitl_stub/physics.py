@@ -983,26 +983,28 @@ class Quadrotor:
     @property
     def state(self) -> VehicleState:
         """The body origin's state (``t_s`` = simulated time), ENU / FLU."""
+        x = self.state_floats()
+        return VehicleState(self._t, np.array(x[0:3]), np.array(x[3:6]), np.array(x[6:10]), np.array(x[10:13]))
+
+    def state_floats(self) -> tuple[float, ...]:
+        """:attr:`state` without the arrays: 13 floats ``(px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz)``
+        of the body origin (position ENU m, velocity ENU m/s, attitude FLU -> ENU, body rates FLU rad/s),
+        for the simulator's per-step path (the four arrays and the dataclass cost ~5 us)."""
         s = self._s
-        px, py, pz, vx, vy, vz = s[0:6]
         cx, cy, cz = self._com_flu
-        if cx or cy or cz:
-            r = _rotmat(*s[6:10])
-            wx, wy, wz = s[10:13]
-            ox, oy, oz = wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx
-            px -= r[0] * cx + r[1] * cy + r[2] * cz
-            py -= r[3] * cx + r[4] * cy + r[5] * cz
-            pz -= r[6] * cx + r[7] * cy + r[8] * cz
-            vx -= r[0] * ox + r[1] * oy + r[2] * oz
-            vy -= r[3] * ox + r[4] * oy + r[5] * oz
-            vz -= r[6] * ox + r[7] * oy + r[8] * oz
-        return VehicleState(
-            self._t,
-            np.array([px, py, pz]),
-            np.array([vx, vy, vz]),
-            np.array(s[6:10]),
-            np.array(s[10:13]),
-        )
+        if not (cx or cy or cz):
+            return tuple(s)
+        px, py, pz, vx, vy, vz = s[0:6]
+        r = _rotmat(*s[6:10])
+        wx, wy, wz = s[10:13]
+        ox, oy, oz = wy * cz - wz * cy, wz * cx - wx * cz, wx * cy - wy * cx
+        px -= r[0] * cx + r[1] * cy + r[2] * cz
+        py -= r[3] * cx + r[4] * cy + r[5] * cz
+        pz -= r[6] * cx + r[7] * cy + r[8] * cz
+        vx -= r[0] * ox + r[1] * oy + r[2] * oz
+        vy -= r[3] * ox + r[4] * oy + r[5] * oz
+        vz -= r[6] * ox + r[7] * oy + r[8] * oz
+        return (px, py, pz, vx, vy, vz, *s[6:13])
 
     @property
     def t_s(self) -> float:

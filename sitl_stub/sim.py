@@ -97,6 +97,8 @@ from sitl_stub.mavlink_io import (
     time_boot_ms,
 )
 
+_MOTORS_OFF = np.zeros(4)
+
 __all__ = ["SimParams", "PortPlan", "SitlConfig", "load_sitl_config", "VehicleSim", "Simulation", "MocapSink"]
 
 
@@ -481,15 +483,17 @@ class VehicleSim:
 
     def step(self, dt_s: float) -> None:
         """One physics step: autopilot demand -> inner-loop wrench -> physics."""
-        s = self.quad.state
-        yaw = frames.yaw_from_quat(s.attitude_q_enu_flu)
-        demand = self.autopilot.update(s.t_s, s.position_enu_m, s.velocity_enu_m_s, yaw, self.quad.landed)
+        quad = self.quad
+        t_s = quad.t_s
+        x = quad.state_floats()  # plain floats on the per-step path (a VehicleState costs ~5 us)
+        yaw = frames.yaw_from_quat(x[6:10])
+        demand = self.autopilot.update(t_s, x[0:3], x[3:6], yaw, quad.landed)
         self._demand = demand
-        w = self.inner.wrench(dt_s, s, demand)
+        w = self.inner.wrench_floats(dt_s, t_s, x, demand)
         if w is None:
-            self.quad.step(dt_s, np.zeros(4))
+            quad.step(dt_s, _MOTORS_OFF)
         else:
-            self.quad.step_wrench(dt_s, w[0], w[1])
+            quad.step_wrench(dt_s, w[0], w[1])
 
     def answered(self, capture_ms: int) -> bool:
         return self.last_setpoint_ms >= capture_ms

@@ -680,3 +680,97 @@ def test_every_shipped_sitl_config_loads(path):
 
     c = load_sitl_config(path)
     assert c.inner_loop.law in ("se3", "px4")
+
+
+# --- the simulator's float paths against the numpy ones ------------------------------------------
+
+
+def test_float_frame_conversion_of_setpoint_attitude_is_offboard_frames():
+    """GIVEN random quaternions of every scale WHEN converted NED/FRD -> ENU/FLU on floats (the
+    autopilot's per-setpoint path) THEN the result is offboard.frames' to rounding, and a zero
+    quaternion is refused the same way."""
+    from sitl_stub.autopilot import quat_ned_frd_to_enu_flu_floats
+
+    rng = np.random.default_rng(4)
+    for _ in range(2000):
+        q = rng.normal(size=4) * 10.0 ** rng.integers(-3, 4)
+        np.testing.assert_allclose(
+            quat_ned_frd_to_enu_flu_floats(*q.tolist()), frames.quat_ned_frd_to_enu_flu(q), rtol=0, atol=1e-15
+        )
+    with pytest.raises(ValueError):
+        quat_ned_frd_to_enu_flu_floats(0.0, 0.0, 0.0, 0.0)
+    with pytest.raises(ValueError):
+        frames.quat_ned_frd_to_enu_flu(np.zeros(4))
+
+
+@pytest.mark.parametrize("law", ["se3", "px4"])
+def test_wrench_from_floats_is_the_wrench_of_the_vehicle_state(law):
+    """GIVEN random states and attitude, rate and position demands
+    WHEN the inner loop's float path (the simulator's) and its VehicleState path answer them, each
+    with its own integrators
+    THEN thrust, moments and the reported targets agree (eq. 59's arithmetic on floats)."""
+    from dataclasses import replace
+
+    from offboard.config import load_vehicle
+    from offboard.control.se3 import attitude_moments
+    from offboard.types import VehicleState
+    from sitl_stub.attitude_loop import InnerLoop
+    from sitl_stub.autopilot import AttitudeDemand, PositionDemand, RateDemand
+    from sitl_stub.sim import SitlConfig
+
+    vehicle = load_vehicle("hummingbird")
+    config = SitlConfig()
+    a = InnerLoop(vehicle, replace(config.inner_loop, law=law), config.position_loop)
+    b = InnerLoop(vehicle, replace(config.inner_loop, law=law), config.position_loop)
+    rng = np.random.default_rng(9)
+    demand = None
+    for i in range(600):
+        q = rng.normal(size=4)
+        x = (*rng.uniform(-2, 2, 6).tolist(), *(q / np.linalg.norm(q)).tolist(), *rng.uniform(-3, 3, 3).tolist())
+        state = VehicleState(0.001 * i, np.array(x[0:3]), np.array(x[3:6]), np.array(x[6:10]), np.array(x[10:13]))
+        if i % 7 == 0:  # a new demand now and then; the same object in between, as the autopilot gives it
+            kind = (i // 7) % 3
+            qd = rng.normal(size=4)
+            if kind == 0:
+                demand = AttitudeDemand(qd / np.linalg.norm(qd), rng.uniform(-1, 1, 3), float(rng.uniform(1, 8)))
+            elif kind == 1:
+                demand = RateDemand(rng.uniform(-1, 1, 3), float(rng.uniform(1, 8)))
+            else:
+                demand = PositionDemand(rng.uniform(-1, 1, 3), np.zeros(3), float(rng.uniform(-3, 3)))
+        ta, ma = a.wrench_floats(0.001, state.t_s, x, demand)
+        tb, mb = b.wrench(0.001, state, demand)
+        assert ta == tb
+        np.testing.assert_allclose(ma, mb, rtol=1e-12, atol=1e-15)
+        if isinstance(demand, AttitudeDemand) and law == "se3":  # and eq. (59) as offboard.control has it
+            R_d = frames.quat_to_rotmat(demand.attitude_q_enu_flu)
+            ref = attitude_moments(frames.quat_to_rotmat(state.attitude_q_enu_flu), state.omega_flu_rad_s, R_d,
+                                   demand.body_rate_ff_flu_rad_s, np.zeros(3), vehicle.inertia_kg_m2, a.k_R,
+                                   a.k_Omega)  # fmt: skip
+            np.testing.assert_allclose(ma, ref, rtol=1e-12, atol=1e-15)
+        np.testing.assert_array_equal(a.last_attitude_q_enu_flu, b.last_attitude_q_enu_flu)
+        np.testing.assert_array_equal(a.last_body_rate_flu_rad_s, b.last_body_rate_flu_rad_s)
+        assert a.last_thrust_n == b.last_thrust_n
+
+
+def test_state_floats_is_the_vehicle_state_with_and_without_a_rigid_payload():
+    """GIVEN a vehicle in flight, then holding a rigid payload (centre of mass off the body origin)
+    WHEN its state is read as floats and as a VehicleState
+    THEN they are the same numbers."""
+    from offboard.config import load_vehicle
+    from offboard.types import VehicleState
+    from sitl_stub.physics import PhysicsOptions, Quadrotor
+    from sitl_stub.world import GraspTarget, World
+
+    vehicle = load_vehicle("hummingbird")
+    target = GraspTarget(center_enu_m=np.array([0.0, 0.0, 0.9]), capture_radius_m=0.05, mass_kg=0.05)
+    quad = Quadrotor(vehicle, World(grasp_target=target), PhysicsOptions(pendulum=False))
+    q = np.array([0.98, 0.1, -0.1, 0.1])
+    quad.reset(VehicleState(0.0, np.array([0.0, 0.0, 1.0]), np.array([0.0, 0.0, -0.3]), q / np.linalg.norm(q),
+                            np.array([0.2, -0.1, 0.3])))  # fmt: skip
+    for attached in (False, True):
+        if attached:
+            quad._attach(target)
+            assert quad.payload_attached and quad._com_flu != (0.0, 0.0, 0.0)
+        s = quad.state
+        expected = (*s.position_enu_m, *s.velocity_enu_m_s, *s.attitude_q_enu_flu, *s.omega_flu_rad_s)
+        assert quad.state_floats() == tuple(float(v) for v in expected)
