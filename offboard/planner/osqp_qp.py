@@ -68,17 +68,19 @@ from offboard.planner.trajectory import Trajectory
 
 __all__ = ["solve_osqp", "LimitViolation", "THRUST_FACET_NORMALS", "THRUST_FACET_COS", "vehicle_of"]
 
-# The loose pass only has to find the active set (the refinement certifies the optimum):
-# 2e-3 with a termination check every 5 iterations and rho adapted every 10 (OSQP's
-# defaults: 1e-3, 25, 50) took problem (d) of issue 2 from 225 to 105 iterations, at
-# about 0.3 more active-set steps per axis in the refinement.
+# The loose pass only has to find the active set (the refinement certifies the optimum).
+# Settings chosen on 17 velocity/acceleration-limited tours (problem (d) of issue 2 and
+# random ones), by OSQP iterations plus refinement steps: eps 2e-3 with termination
+# checked every 5 iterations and rho adapted every 5 (OSQP's defaults: 1e-3, 25, 50) cut
+# the iterations by half at the same 2 KKT solves per axis. (Starting rho lower, 0.03,
+# saved another 10 % but called the thin feasible problem of the tests infeasible.)
 _LOOSE_EPS, _LOOSE_MAX_ITER = 2e-3, 4000
 _TIGHT_EPS, _TIGHT_MAX_ITER = 1e-9, 50000
 _RHO = 0.1  # OSQP's default initial rho, restored before every problem on a reused solver
 # OSQP settings of every solver (the loose pass; the tight one changes eps and max_iter only).
 _SETTINGS = dict(
     verbose=False, eps_abs=_LOOSE_EPS, eps_rel=_LOOSE_EPS, max_iter=_LOOSE_MAX_ITER, polishing=False, rho=_RHO,
-    check_termination=5, adaptive_rho_interval=10,
+    check_termination=5, adaptive_rho_interval=5,
 )
 _OSQP_INFTY = float(osqp.constant("OSQP_INFTY"))  # OSQP treats bounds beyond this as infinite
 
@@ -172,11 +174,16 @@ class _Structure:
     one problem leaks into the next.
     """
 
-    def __init__(self, n_unknowns: int, p_mask: np.ndarray, a_mask: np.ndarray, hermite=None) -> None:
+    def __init__(self, n_unknowns: int, p_mask: np.ndarray, a_mask: np.ndarray, hermite=None,
+                 keep: np.ndarray | None = None, const_rows: np.ndarray | None = None) -> None:
         self.n = n_unknowns
-        self.p = _CSCPattern(np.triu(p_mask))
-        self.a = _CSCPattern(a_mask)
         self.hermite = hermite
+        # Rows of the stacked per-axis constraints that OSQP gets (None: all), and rows that
+        # are constant (no free unknown), checked directly instead.
+        self.keep = keep
+        self.const_rows = np.zeros(0, dtype=np.intp) if const_rows is None else const_rows
+        self.p = _CSCPattern(np.triu(p_mask))
+        self.a = _CSCPattern(a_mask if keep is None else a_mask[keep])
         self.solver: osqp.OSQP | None = None
         self.lock = threading.Lock()
 
@@ -253,7 +260,18 @@ def _hermite_reduced(problem: PlanningProblem, n_samples: int, orders: set[int])
 
     def build() -> _Structure:
         h = _HermiteIndex(mask, n_samples, tuple(sorted(orders)))
-        return _Structure(h.st.n_free, h.p_mask, _a_mask(h.row_mask, lim), hermite=h)
+        # The first sample of segment i > 0 is the last of segment i - 1 (same time, and the
+        # node derivatives up to jerk are shared unknowns): one row, not two. A row with no
+        # free unknown (a pinned end, a fully pinned segment) is a constant: not for OSQP.
+        n_rows = h.row_mask.shape[0]
+        repeat = np.zeros((n_rows // n_samples, n_samples), dtype=bool)
+        repeat[1:, 0] = True
+        repeat = repeat.ravel()
+        const = ~h.row_mask.any(axis=1)
+        blocks = np.arange(len(_per_axis_orders(lim)))[:, None] * n_rows
+        keep = (blocks + np.flatnonzero(~repeat & ~const)).ravel()
+        const_rows = (blocks + np.flatnonzero(~repeat & const)).ravel()
+        return _Structure(h.st.n_free, h.p_mask, _a_mask(h.row_mask, lim), hermite=h, keep=keep, const_rows=const_rows)
 
     structure = _structure(key, build)
     h = structure.hermite
@@ -528,11 +546,15 @@ def _solve_per_axis(red: _Reduced, lim, problem: PlanningProblem) -> tuple[np.nd
         raise PlanError("waypoints: the cost is not positive definite: too few boundary conditions")
     W = np.empty_like(W0)
     iterations = 0
+    st = red.structure
     A = _axis_rows(red, lim)
     lower, upper = _axis_bounds(red, lim)
+    if st.const_rows.size and (np.any(lower[:, st.const_rows] > 1e-9) or np.any(upper[:, st.const_rows] < -1e-9)):
+        raise _infeasible(problem)  # a constant row (no free unknown) out of its bounds
+    if st.keep is not None:
+        A, lower, upper = A[st.keep], lower[:, st.keep], upper[:, st.keep]  # fancy indexing: C-contiguous copies
     q = np.ascontiguousarray(red.q.T)  # (3, nz), one contiguous row per axis for OSQP's update
     w0 = np.ascontiguousarray(W0.T)
-    st = red.structure
     with st.lock:
         solver = st.solver
         fresh = solver is None
