@@ -57,7 +57,7 @@ from typing import Callable
 import numpy as np
 import osqp
 import scipy.sparse as sp
-from scipy.linalg.lapack import dgesv, dposv
+from scipy.linalg.lapack import dgesv, dposv, dpotrs
 
 from offboard.config import ConfigError, VehicleParams, load_vehicle
 from offboard.planner.euler_lagrange import _POW2, HermiteStructure, hermite_cost_matrix, hermite_matrix_inverse
@@ -513,9 +513,11 @@ class _Solver:
         return x, y, int(info.iter), int(info.status_val), info.status
 
 
-def _run(solver: _Solver, problem: PlanningProblem, P, q, A, lower, upper, w0) -> tuple[np.ndarray, int]:
+def _run(solver: _Solver, problem: PlanningProblem, P, chol, q, A, lower, upper, w0) -> tuple[np.ndarray, int]:
     """Solve the set-up problem from (w0, y = 0) and finish on its active set (module docstring, 3).
 
+    ``w0`` is the unconstrained optimum ``-P^-1 q`` and ``chol`` the Cholesky factor of
+    P (LAPACK dposv's), both reused by the refinement.
     A loose, short OSQP run usually identifies the active set, and the exact
     refinement certifies the optimum; OSQP's own status does not matter then (on
     thin feasible sets ADMM may creep for thousands of iterations while its
@@ -531,7 +533,7 @@ def _run(solver: _Solver, problem: PlanningProblem, P, q, A, lower, upper, w0) -
         if status in (osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE, osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE):
             raise _infeasible(problem)
         if np.all(np.isfinite(x)):
-            w, certified = _refine(P, q, A, lower, upper, x, y)
+            w, certified = _refine(P, chol, q, w0, A, lower, upper, x, y)
             if certified:
                 return w, iterations
     if status not in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE):
@@ -541,7 +543,7 @@ def _run(solver: _Solver, problem: PlanningProblem, P, q, A, lower, upper, w0) -
 
 def _solve_per_axis(red: _Reduced, lim, problem: PlanningProblem) -> tuple[np.ndarray, int]:
     """Independent axes: one OSQP solver (cached per structure), three solves with new q and bounds."""
-    _, W0, info = dposv(red.P, -red.q)
+    chol, W0, info = dposv(red.P, -red.q)
     if info != 0:
         raise PlanError("waypoints: the cost is not positive definite: too few boundary conditions")
     W = np.empty_like(W0)
@@ -572,7 +574,7 @@ def _solve_per_axis(red: _Reduced, lim, problem: PlanningProblem) -> tuple[np.nd
             for a in range(3):
                 if a or not fresh:
                     solver.update_vectors(q[a], lower[a], upper[a])
-                W[:, a], it = _run(solver, problem, red.P, q[a], A, lower[a], upper[a], w0[a])
+                W[:, a], it = _run(solver, problem, red.P, chol, q[a], A, lower[a], upper[a], w0[a])
                 iterations += it
         except BaseException:
             st.solver = None  # a solver left mid-way by an error is not reused
@@ -612,16 +614,16 @@ def _solve_coupled(red: _Reduced, lim, vehicle: VehicleParams, problem: Planning
     A, lower, upper = _coupled_constraints(red, lim, vehicle)
     P = np.kron(np.eye(3), red.P)
     q = red.q.T.ravel()
-    _, w0, info = dposv(P, -q)
+    chol, w0, info = dposv(P, -q)
     if info != 0:
         raise PlanError("waypoints: the cost is not positive definite: too few boundary conditions")
     solver = _Solver(sp.csc_matrix(np.triu(P)), q, sp.csc_matrix(A), lower, upper)
-    w, iterations = _run(solver, problem, P, q, A.toarray(), lower, upper, w0)
+    w, iterations = _run(solver, problem, P, chol, q, A.toarray(), lower, upper, w0)
     return w.reshape(3, nz).T, iterations
 
 
-def _refine(P: np.ndarray, q: np.ndarray, A: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-            w: np.ndarray, y: np.ndarray, max_changes: int = 25) -> tuple[np.ndarray, bool]:
+def _refine(P: np.ndarray, chol: np.ndarray, q: np.ndarray, w_unc: np.ndarray, A: np.ndarray, lower: np.ndarray,
+            upper: np.ndarray, w: np.ndarray, y: np.ndarray, max_changes: int = 25) -> tuple[np.ndarray, bool]:
     """Exact optimum from OSQP's active set, with a KKT certificate (module docstring, 3).
 
     Starting from the constraints OSQP found active (non-zero multiplier), solve
@@ -631,35 +633,24 @@ def _refine(P: np.ndarray, q: np.ndarray, A: np.ndarray, lower: np.ndarray, uppe
     two neighbouring sample points). Returns (w, True) once every inequality holds
     and every multiplier has the sign of its bound, the KKT conditions of this
     convex QP; otherwise (OSQP's w, False). ``A`` is the dense (m, n) constraint
-    matrix. The KKT rows are taken in index order, so the result depends only on
-    the final active set, not on the path to it.
+    matrix, ``w_unc = -P^-1 q`` and ``chol`` P's Cholesky factor. The active rows are
+    taken in index order, so the result depends only on the final active set, not on
+    the path to it.
     """
-    n = w.size
-    scale = max(1.0, float(np.abs(y).max())) if y.size else 1.0
-    active = {int(i): (1.0 if y[i] > 0 else -1.0) for i in np.flatnonzero(np.abs(y) > 1e-6 * scale)}
+    ay = np.abs(y)
+    scale = max(1.0, float(ay.max())) if y.size else 1.0
+    found = np.flatnonzero(ay > 1e-6 * scale)
+    active = dict(zip(found.tolist(), np.where(y[found] > 0, 1.0, -1.0).tolist()))
     for _ in range(max_changes):
         idx = np.array(sorted(active), dtype=np.intp)
         side = np.array([active[i] for i in idx.tolist()])
-        k = idx.size
-        Ad = A[idx]
-        kkt = np.zeros((n + k, n + k))
-        kkt[:n, :n] = P
-        kkt[:n, n:] = Ad.T
-        kkt[n:, :n] = Ad
-        rhs = np.concatenate([-q, np.where(side > 0, upper[idx], lower[idx])])
-        _, _, sol, info = dgesv(kkt, rhs)  # LAPACK directly: np.linalg.solve's checks cost more
-        if info != 0:
-            # An exactly singular pivot here (dependent active rows, e.g. two thrust facets at
-            # one sample): numpy's LAPACK usually still returns a solution whose wrong-signed
-            # multiplier the next step drops; only if it too finds the system singular, give up.
-            try:
-                sol = np.linalg.solve(kkt, rhs)
-            except np.linalg.LinAlgError:
-                return w, False
-        w_ref, mult = sol[:n], sol[n:]
+        solved = _equality_optimum(P, chol, q, w_unc, A[idx], np.where(side > 0, upper[idx], lower[idx]))
+        if solved is None:
+            return w, False
+        w_ref, mult = solved
         # OSQP's convention: a multiplier > 0 presses on the upper bound, < 0 on the lower.
         wrong = mult * side
-        if k and wrong.min() < -1e-10 * scale:
+        if idx.size and wrong.min() < -1e-10 * scale:
             del active[int(idx[int(np.argmin(wrong))])]
             continue
         Aw = A @ w_ref
@@ -671,6 +662,42 @@ def _refine(P: np.ndarray, q: np.ndarray, A: np.ndarray, lower: np.ndarray, uppe
         i = int(np.argmax(worst))
         active[i] = 1.0 if over[i] >= under[i] else -1.0
     return w, False
+
+
+def _equality_optimum(P: np.ndarray, chol: np.ndarray, q: np.ndarray, w_unc: np.ndarray, As: np.ndarray,
+                      b: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(w, multipliers) of min 1/2 w^T P w + q^T w s.t. As w = b, or None if singular.
+
+    Range-space form, on P's Cholesky factor: with G = P^-1 As^T, the multipliers solve
+    ``(As G) lam = As w_unc - b`` (k x k, positive definite for independent rows) and
+    ``w = w_unc - G lam``; a few small LAPACK calls instead of the (n + k) KKT system. If
+    the active rows are dependent (two thrust facets at one sample), the KKT system
+    ``[[P, As^T], [As, 0]]`` is solved by LU instead, as before.
+    """
+    k = b.size
+    if k == 0:
+        return w_unc, np.zeros(0)
+    G, info = dpotrs(chol, As.T)  # P^-1 As^T (As.T is Fortran-ordered: no copy)
+    if info == 0:
+        _, lam, info = dposv(As @ G, As @ w_unc - b)
+        if info == 0:
+            return w_unc - G @ lam, lam
+    n = w_unc.size
+    kkt = np.zeros((n + k, n + k))
+    kkt[:n, :n] = P
+    kkt[:n, n:] = As.T
+    kkt[n:, :n] = As
+    rhs = np.concatenate([-q, b])
+    _, _, sol, info = dgesv(kkt, rhs)
+    if info != 0:
+        # An exactly singular pivot: numpy's LAPACK usually still returns a solution whose
+        # wrong-signed multiplier the next step drops; only if it too finds the system
+        # singular, give up.
+        try:
+            sol = np.linalg.solve(kkt, rhs)
+        except np.linalg.LinAlgError:
+            return None
+    return sol[:n], sol[n:]
 
 
 def vehicle_of(problem: PlanningProblem) -> VehicleParams:
