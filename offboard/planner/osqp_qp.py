@@ -82,6 +82,11 @@ _SETTINGS = dict(
     verbose=False, eps_abs=_LOOSE_EPS, eps_rel=_LOOSE_EPS, max_iter=_LOOSE_MAX_ITER, polishing=False, rho=_RHO,
     check_termination=5, adaptive_rho_interval=5,
 )
+# The per-axis order-7 problem (unknowns: node derivatives in SI units) converges faster
+# without OSQP's Ruiz equilibration (17 tours: 1655 -> 1435 iterations, fewer refinement
+# steps, and no rescaling on every matrix update); the null-space (order > 7) and thrust
+# problems need it (without: 2x and 60x the iterations).
+_HERMITE_SCALING = 0
 _OSQP_INFTY = float(osqp.constant("OSQP_INFTY"))  # OSQP treats bounds beyond this as infinite
 
 
@@ -184,6 +189,7 @@ class _Structure:
         self.const_rows = np.zeros(0, dtype=np.intp) if const_rows is None else const_rows
         self.p = _CSCPattern(np.triu(p_mask))
         self.a = _CSCPattern(a_mask if keep is None else a_mask[keep])
+        self.osqp_settings = {} if hermite is None else {"scaling": _HERMITE_SCALING}
         self.solver: osqp.OSQP | None = None
         self.lock = threading.Lock()
 
@@ -461,11 +467,12 @@ class _Solver:
     directly when present; otherwise the public methods are used.
     """
 
-    def __init__(self, P: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix, lower: np.ndarray, upper: np.ndarray) -> None:
+    def __init__(self, P: sp.csc_matrix, q: np.ndarray, A: sp.csc_matrix, lower: np.ndarray, upper: np.ndarray,
+                 **settings) -> None:
         # algebra named: otherwise each OSQP() probes (imports) the optional CUDA and MKL
         # backends, about 0.1 ms per construction.
         self.osqp = osqp.OSQP(algebra="builtin")
-        self.osqp.setup(P, q, A, lower, upper, **_SETTINGS)
+        self.osqp.setup(P, q, A, lower, upper, **{**_SETTINGS, **settings})
         self._raw = getattr(self.osqp, "_solver", None)
 
     def update_matrices(self, Px: np.ndarray, Ax: np.ndarray) -> None:
@@ -562,13 +569,14 @@ def _solve_per_axis(red: _Reduced, lim, problem: PlanningProblem) -> tuple[np.nd
         fresh = solver is None
         try:
             if fresh:
-                solver = _Solver(st.p.matrix(red.P), q[0], st.a.matrix(A), lower[0], upper[0])
+                solver = _Solver(st.p.matrix(red.P), q[0], st.a.matrix(A), lower[0], upper[0], **st.osqp_settings)
             else:
-                # Same sparsity, new numbers, in the state a fresh set-up would have: OSQP
-                # recomputes its scaling from P, A and the current q on a matrix update, so q
-                # goes first (else the last problem's q would set it); rho back to its
+                # Same sparsity, new numbers, in the state a fresh set-up would have: a scaling
+                # OSQP recomputes its scaling from P, A and the current q on a matrix update, so
+                # q goes first (else the last problem's q would set it); rho back to its
                 # initial value (ADMM adapts it during a solve).
-                solver.update_vectors(q[0], lower[0], upper[0])
+                if st.osqp_settings.get("scaling", 1):
+                    solver.update_vectors(q[0], lower[0], upper[0])
                 solver.update_matrices(st.p.data(red.P), st.a.data(A))
                 solver.reset_rho()
             for a in range(3):
@@ -801,7 +809,7 @@ def _grid_derivatives(times_s: np.ndarray, coeffs: np.ndarray, t: np.ndarray, or
         vals = np.empty((t.size, 3))
         for i in range(n):
             a, b = cuts[i], cuts[i + 1]
-            np.matmul(powers[: d1 - k, a:b].T, Dk[i], out=vals[a:b])
+            vals[a:b] = powers[: d1 - k, a:b].T @ Dk[i]  # (points, d1 - k) @ (d1 - k, 3)
         out[k] = vals
     return out
 
@@ -828,8 +836,10 @@ def _dense_check(times_s: np.ndarray, coeffs: np.ndarray, problem: PlanningProbl
         bad = values > bound + tol if upper else values < bound - tol
         if not bad.any():  # the usual case: one test for all columns
             return
-        for j in np.flatnonzero(bad.any(axis=0)):
-            i = int(np.argmax(bad[:, j]))
+        first = bad.argmax(axis=0)  # first violating point of every column at once
+        cols = np.arange(bad.shape[1])
+        for j in cols[bad[first, cols]].tolist():
+            i = int(first[j])
             out.append(LimitViolation(float(t[i]), names[j], float(values[i, j]), float(bound[j])))
 
     axes = "xyz"
