@@ -179,16 +179,16 @@ class _Structure:
     one problem leaks into the next.
     """
 
-    def __init__(self, n_unknowns: int, p_mask: np.ndarray, a_mask: np.ndarray, hermite=None,
-                 keep: np.ndarray | None = None, const_rows: np.ndarray | None = None) -> None:
+    def __init__(self, n_unknowns: int, p_mask: np.ndarray, row_mask: np.ndarray, n_blocks: int, hermite=None,
+                 keep: np.ndarray | None = None, const: np.ndarray | None = None) -> None:
         self.n = n_unknowns
         self.hermite = hermite
-        # Rows of the stacked per-axis constraints that OSQP gets (None: all), and rows that
-        # are constant (no free unknown), checked directly instead.
+        # Sample rows (of each limited order's block) that OSQP gets (None: all), and rows
+        # that are constant (no free unknown), checked directly instead.
         self.keep = keep
-        self.const_rows = np.zeros(0, dtype=np.intp) if const_rows is None else const_rows
+        self.const = np.zeros(0, dtype=np.intp) if const is None else const
         self.p = _CSCPattern(np.triu(p_mask))
-        self.a = _CSCPattern(a_mask if keep is None else a_mask[keep])
+        self.a = _CSCPattern(np.tile(row_mask if keep is None else row_mask[keep], (n_blocks, 1)))
         self.osqp_settings = {} if hermite is None else {"scaling": _HERMITE_SCALING}
         self.solver: osqp.OSQP | None = None
         self.lock = threading.Lock()
@@ -245,12 +245,6 @@ def clear_structure_cache() -> None:
         _STRUCTURES.clear()
 
 
-def _a_mask(row_mask: np.ndarray, lim) -> np.ndarray:
-    """Pattern of the per-axis constraint matrix: one block of sample rows per limited order."""
-    n_blocks = len(_per_axis_orders(lim))
-    return np.tile(row_mask, (n_blocks, 1)) if n_blocks else np.zeros((0, row_mask.shape[1]), dtype=bool)
-
-
 @lru_cache(maxsize=64)
 def _hermite_sample_rows(k: int, n_samples: int) -> np.ndarray:
     """(n_samples, 8): the k-th tau-derivative at the samples in scaled endpoint derivatives."""
@@ -269,15 +263,12 @@ def _hermite_reduced(problem: PlanningProblem, n_samples: int, orders: set[int])
         # The first sample of segment i > 0 is the last of segment i - 1 (same time, and the
         # node derivatives up to jerk are shared unknowns): one row, not two. A row with no
         # free unknown (a pinned end, a fully pinned segment) is a constant: not for OSQP.
-        n_rows = h.row_mask.shape[0]
-        repeat = np.zeros((n_rows // n_samples, n_samples), dtype=bool)
+        repeat = np.zeros((h.row_mask.shape[0] // n_samples, n_samples), dtype=bool)
         repeat[1:, 0] = True
         repeat = repeat.ravel()
         const = ~h.row_mask.any(axis=1)
-        blocks = np.arange(len(_per_axis_orders(lim)))[:, None] * n_rows
-        keep = (blocks + np.flatnonzero(~repeat & ~const)).ravel()
-        const_rows = (blocks + np.flatnonzero(~repeat & const)).ravel()
-        return _Structure(h.st.n_free, h.p_mask, _a_mask(h.row_mask, lim), hermite=h, keep=keep, const_rows=const_rows)
+        return _Structure(h.st.n_free, h.p_mask, h.row_mask, len(_per_axis_orders(lim)), hermite=h,
+                          keep=np.flatnonzero(~repeat & ~const), const=np.flatnonzero(~repeat & const))
 
     structure = _structure(key, build)
     h = structure.hermite
@@ -310,7 +301,7 @@ def _hermite_reduced(problem: PlanningProblem, n_samples: int, orders: set[int])
     def cost(W: np.ndarray, coeffs: np.ndarray) -> float:
         # segment_costs' formula on the coefficients just built: tau^4 and up only.
         c_hi = coeffs[:, 4:, :]
-        return float(np.einsum("nim,ij,njm,n->", c_hi, _Q_HI, c_hi, T ** -7.0))
+        return float(np.einsum("nim,nim->n", c_hi, _Q_HI @ c_hi) @ T ** -7.0)
 
     return _Reduced(2.0 * K_ff, 2.0 * (K_fp @ x[st.fixed]), rows, offsets, coefficients, cost, structure)
 
@@ -334,7 +325,7 @@ def _legendre_reduced(problem: PlanningProblem, n_samples: int, orders: set[int]
     mask = problem.pin_mask(5)
     key = ("legendre", problem.order, mask.shape, mask.tobytes(), n_samples, tuple(sorted(orders)), tuple(_per_axis_orders(lim)))
     # The null-space rows are dense: the patterns are full.
-    structure = _structure(key, lambda: _Structure(nz, np.ones((nz, nz), bool), _a_mask(np.ones((n * n_samples, nz), bool), lim)))
+    structure = _structure(key, lambda: _Structure(nz, np.ones((nz, nz), bool), np.ones((n * n_samples, nz), bool), len(_per_axis_orders(lim))))
     taus = np.linspace(0.0, 1.0, n_samples)
     rows, offsets = {}, {}
     for k in orders:
@@ -419,15 +410,19 @@ def _per_axis_orders(lim) -> list[int]:
     return orders
 
 
-def _axis_rows(red: _Reduced, lim) -> np.ndarray:
-    """Dense rows of the per-axis limits (velocity, acceleration, position box): the same for every axis."""
+def _axis_rows(red: _Reduced, lim, rows: np.ndarray | None = None) -> np.ndarray:
+    """Dense rows of the per-axis limits (velocity, acceleration, position box): the same for every axis.
+
+    One block per limited order; ``rows``: only these sample rows of each block.
+    """
     orders = _per_axis_orders(lim)
     if not orders:
         return np.zeros((0, red.n))
-    return red.rows[orders[0]] if len(orders) == 1 else np.concatenate([red.rows[k] for k in orders])
+    blocks = [red.rows[k] if rows is None else red.rows[k][rows] for k in orders]
+    return blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
 
 
-def _axis_bounds(red: _Reduced, lim) -> tuple[np.ndarray, np.ndarray]:
+def _axis_bounds(red: _Reduced, lim, rows: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(lower, upper), each (3, m) C-contiguous: axis a's bounds on the rows of :func:`_axis_rows`."""
     lo, hi = [], []
     for k in _per_axis_orders(lim):
@@ -437,7 +432,7 @@ def _axis_bounds(red: _Reduced, lim) -> tuple[np.ndarray, np.ndarray]:
         else:
             high = lim.velocity_m_s if k == 1 else lim.acceleration_m_s2
             low = -high
-        off = red.offsets[k].T
+        off = (red.offsets[k] if rows is None else red.offsets[k][rows]).T
         lo.append(low[:, None] - off)
         hi.append(high[:, None] - off)
     if not lo:
@@ -556,12 +551,12 @@ def _solve_per_axis(red: _Reduced, lim, problem: PlanningProblem) -> tuple[np.nd
     W = np.empty_like(W0)
     iterations = 0
     st = red.structure
-    A = _axis_rows(red, lim)
-    lower, upper = _axis_bounds(red, lim)
-    if st.const_rows.size and (np.any(lower[:, st.const_rows] > 1e-9) or np.any(upper[:, st.const_rows] < -1e-9)):
-        raise _infeasible(problem)  # a constant row (no free unknown) out of its bounds
-    if st.keep is not None:
-        A, lower, upper = A[st.keep], lower[:, st.keep], upper[:, st.keep]  # fancy indexing: C-contiguous copies
+    if st.const.size:
+        c_lower, c_upper = _axis_bounds(red, lim, st.const)
+        if np.any(c_lower > 1e-9) or np.any(c_upper < -1e-9):
+            raise _infeasible(problem)  # a constant row (no free unknown) out of its bounds
+    A = _axis_rows(red, lim, st.keep)
+    lower, upper = _axis_bounds(red, lim, st.keep)
     q = np.ascontiguousarray(red.q.T)  # (3, nz), one contiguous row per axis for OSQP's update
     w0 = np.ascontiguousarray(W0.T)
     with st.lock:
