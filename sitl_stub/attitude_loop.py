@@ -162,6 +162,7 @@ class InnerLoop:
         self._vel_integral = np.zeros(3)
         self._last_R_d: np.ndarray | None = None  # R_d of the last step; its quaternion on demand
         self._last_q_d = np.array([1.0, 0.0, 0.0, 0.0])
+        self._last_q_d_of: np.ndarray | None = None  # the R_d that _last_q_d was converted from
         self.last_body_rate_flu_rad_s = np.zeros(3)
         self.last_thrust_n = 0.0
         # an AttitudeDemand is the same object from one offboard setpoint to the next (the autopilot
@@ -180,8 +181,12 @@ class InnerLoop:
     @property
     def last_attitude_q_enu_flu(self) -> np.ndarray:
         """The attitude target of the last step, [w, x, y, z], FLU -> ENU (for ATTITUDE_TARGET)."""
-        if self._last_R_d is not None:
-            self._last_q_d = frames.rotmat_to_quat(self._last_R_d)
+        R_d = self._last_R_d
+        if R_d is not None:
+            # an attitude demand keeps one R_d array from setpoint to setpoint: converted once for it
+            if R_d is not self._last_q_d_of:
+                self._last_q_d = frames.rotmat_to_quat(R_d)
+                self._last_q_d_of = R_d
             self._last_R_d = None
         return self._last_q_d
 

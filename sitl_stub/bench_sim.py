@@ -33,6 +33,7 @@ import select
 import signal
 import socket
 import statistics
+import struct
 import subprocess
 import sys
 import threading
@@ -41,6 +42,7 @@ from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink2_common  # noqa: E402
 
 from offboard.config import load_vehicle  # noqa: E402
 from offboard.control.thrust import ThrustModel  # noqa: E402
@@ -48,6 +50,7 @@ from offboard.control.thrust import ThrustModel  # noqa: E402
 __all__ = ["run", "bench", "main"]
 
 REPO = Path(__file__).resolve().parent.parent
+_LEVEL = (1.0, 0.0, 0.0, 0.0)  # the hover client's attitude setpoint: level, NED/FRD
 
 
 def _free_tcp_port() -> int:
@@ -56,6 +59,42 @@ def _free_tcp_port() -> int:
     p = s.getsockname()[1]
     s.close()
     return p
+
+
+class SetpointPacker:
+    """SET_ATTITUDE_TARGET frames (MAVLink 2, unsigned) from a precomputed layout: the lean client's sender.
+
+    The payload layout, CRC_EXTRA (49) and trailing-zero truncation are pymavlink's (the layout is
+    taken from its message class, the CRC from its x25crc); the sequence number is that of the
+    pymavlink connection ``mav`` (``mav.seq``, advanced here), so frames packed here and messages sent
+    through pymavlink form one stream. About 3 us per frame instead of pymavlink's ~15 us (message
+    object, header object, generic packing).
+    """
+
+    _MSG = mavlink2_common.MAVLink_set_attitude_target_message
+    _PAYLOAD = _MSG.unpacker  # the wire order: time_boot_ms, q[4], 3 rates, thrust, target sys, comp, mask
+    _HEADER = struct.Struct("<BBBBBBBHB")
+
+    def __init__(self, mav) -> None:
+        if mav.signing.sign_outgoing:
+            raise ValueError("SetpointPacker packs unsigned frames only")
+        self.mav = mav
+        self._crc_extra = bytes([self._MSG.crc_extra])
+
+    def pack(self, time_boot_ms: int, target_system: int, target_component: int, type_mask: int,
+             q, roll_rate: float, pitch_rate: float, yaw_rate: float, thrust: float) -> bytes:  # fmt: skip
+        """One frame (fields as ``set_attitude_target_encode``); takes the next sequence number."""
+        payload = self._PAYLOAD.pack(time_boot_ms, q[0], q[1], q[2], q[3], roll_rate, pitch_rate, yaw_rate, thrust,
+                                     target_system, target_component, type_mask)  # fmt: skip
+        payload = payload.rstrip(b"\x00") or payload[:1]  # MAVLink 2: trailing zeros dropped, >= 1 byte kept
+        mav = self.mav
+        seq = mav.seq
+        mav.seq = (seq + 1) % 256
+        msg_id = self._MSG.id
+        head = self._HEADER.pack(0xFD, len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF,
+                                 msg_id >> 16)  # fmt: skip
+        crc = mavlink2_common.x25crc(head[1:] + payload + self._crc_extra).crc
+        return head + payload + struct.pack("<H", crc)
 
 
 def _cpu_s(pid: int) -> float | None:
@@ -74,6 +113,7 @@ def run(
     altitude_m: float = 1.0,
     timeout_s: float = 120.0,
     extra_args: tuple[str, ...] = (),
+    zenoh_receive: str = "callback",
 ) -> dict:  # noqa: C901  (one linear script: start, connect, fly, stop)
     """Measure the lockstep real-time factor over ``duration_s`` of simulated flight.
 
@@ -84,9 +124,13 @@ def run(
         altitude_m: hover altitude of the client's PD, m above the start.
         timeout_s: wall-time bound of the whole run, s.
         extra_args: more ``python -m sitl_stub`` arguments.
+        zenoh_receive: how the client takes the poses: ``"callback"`` (Zenoh calls it on its own
+            thread) or ``"fifo"`` (a FIFO channel and a thread blocked on it).
     """
     if transport not in ("zenoh", "mavlink"):
         raise ValueError(f"transport must be 'zenoh' or 'mavlink', got {transport!r}")
+    if zenoh_receive not in ("callback", "fifo"):
+        raise ValueError(f"zenoh_receive must be 'callback' or 'fifo', got {zenoh_receive!r}")
     params = load_vehicle(vehicle)
     thrust_model = ThrustModel.from_config(params)
     hover = thrust_model.hover_normalized(params.hover_thrust_n)
@@ -106,6 +150,7 @@ def run(
         args += ["--no-mocap"]
     proc = subprocess.Popen(args, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     session = None
+    drain_thread: threading.Thread | None = None
     deadline = time.monotonic() + timeout_s
     try:
         ready, _, _ = select.select([proc.stdout], [], [], 30.0)
@@ -114,10 +159,16 @@ def run(
         if conn.wait_heartbeat(timeout=10) is None:
             raise RuntimeError("no HEARTBEAT from sitl_stub")
         lock = threading.Lock()
+        wake = threading.Event()  # the main thread sleeps on it; the answers set it at each milestone
+        packer = SetpointPacker(conn.mav)
+        sock, stub_addr = conn.port, next(iter(conn.clients))  # where the stub's HEARTBEAT came from
         state = {"z0": None, "z": None, "z_prev": None, "t_prev": None, "answered": 0, "t_first": None,
-                 "wall_first": None, "t_last": None, "wall_last": None, "mark_cpu": False, "cpu_first": None}  # fmt: skip
+                 "wall_first": None, "t_last": None, "wall_last": None, "mark_cpu": False, "cpu_first": None,
+                 "started": False}  # fmt: skip
 
         def answer(t_s: float, z: float) -> None:
+            """One setpoint for the tick at ``t_s`` (s), altitude ``z`` (m, ENU): level attitude, hover
+            thrust + PD on altitude, sent at once as a MAVLink 2 frame packed by :class:`SetpointPacker`."""
             with lock:
                 if state["z0"] is None:
                     state["z0"] = z
@@ -127,6 +178,7 @@ def run(
                 state["z_prev"], state["t_prev"], state["z"] = z, t_s, z
                 err = state["z0"] + altitude_m - z
                 c = min(max(hover * (1.0 + 0.8 * err - 0.6 * vz), 0.05), 0.95)
+                sock.sendto(packer.pack(int(round(t_s * 1000)), 1, 1, 7, _LEVEL, 0.0, 0.0, 0.0, c), stub_addr)
                 now = time.monotonic()
                 if state["t_first"] is None:
                     state["t_first"], state["wall_first"] = t_s, now
@@ -135,11 +187,14 @@ def run(
                     state["cpu_first"] = (_cpu_s(proc.pid), time.process_time())
                     state["mark_cpu"] = False
                 state["answered"] += 1
-                conn.mav.set_attitude_target_send(
-                    int(round(t_s * 1000)), 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, c
-                )
+                n = state["answered"]
+                done = state["started"] and t_s - state["t_first"] >= duration_s
+            if n == 6 or n == 11 or done:
+                wake.set()
 
         if transport == "zenoh":
+            import zenoh  # noqa: PLC0415
+
             from offboard.wire import WireError, decode_pose  # noqa: PLC0415
             from offboard.zenoh_config import ZenohConfig, mocap_pose_key  # noqa: PLC0415
             from sitl_stub.zenoh_io import open_session  # noqa: PLC0415
@@ -152,7 +207,21 @@ def run(
                 answer(p.t_s, p.position_enu_m[2])
 
             session = open_session(ZenohConfig(connect_endpoints=(endpoint,), multicast_scouting=False))
-            session.declare_subscriber(mocap_pose_key(prefix, "bench"), on_pose)
+            key = mocap_pose_key(prefix, "bench")
+            if zenoh_receive == "callback":
+                session.declare_subscriber(key, on_pose)
+            else:  # a FIFO channel drained by a thread blocked in recv()
+                sub = session.declare_subscriber(key, zenoh.handlers.FifoChannel(64))
+
+                def drain() -> None:
+                    try:
+                        while True:
+                            on_pose(sub.recv())
+                    except Exception:  # noqa: BLE001  (the channel closes with the session)
+                        return
+
+                drain_thread = threading.Thread(target=drain, daemon=True)
+                drain_thread.start()
         else:
             conn.mav.command_long_send(1, 1, 511, 0, 31, 10000, 0, 0, 0, 0, 0)
         # arm and start offboard once setpoints flow
@@ -166,12 +235,14 @@ def run(
                 elif m is not None:
                     answer(m.time_boot_ms / 1000.0, state["z"] if state["z"] is not None else 0.0)
             else:
-                conn.recv_match(blocking=True, timeout=0.1)
+                # the app's side needs nothing from the telemetry here: no parsing in this thread, which
+                # would compete with the Zenoh callback for the interpreter lock (the socket just fills up)
+                wake.wait(0.1)
+                wake.clear()
             with lock:
                 n = state["answered"]
                 t_last, t_first = state["t_last"], state["t_first"]
-            # sends hold the lock: the Zenoh callback thread sends setpoints on the same connection
-            # (pymavlink's sequence number and signing state are not thread-safe)
+            # sends hold the lock: the Zenoh callback thread sends setpoints with the same sequence counter
             if n > 5 and not armed:
                 with lock:
                     conn.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
@@ -181,6 +252,7 @@ def run(
                     conn.mav.command_long_send(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0)
                     state["t_first"], state["wall_first"] = state["t_last"], state["wall_last"]
                     state["mark_cpu"] = True  # the next answer starts the CPU-time window
+                    state["started"] = True
                 started = True
             if started and t_last is not None and t_last - state["t_first"] >= duration_s:
                 break
@@ -214,16 +286,23 @@ def run(
             if m is not None and transport == "mavlink" and proc.poll() is None:
                 answer(m.time_boot_ms / 1000.0, state["z"] or 0.0)
     finally:
-        if session is not None:
-            session.close()
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-        try:
-            out, _ = proc.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            out, _ = proc.communicate()
-        conn.close()
+        try:  # the stub first: whatever fails below, it must not outlive the bench
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+            try:
+                out, _ = proc.communicate(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                out, _ = proc.communicate()
+        finally:
+            if session is not None:
+                try:
+                    session.close()
+                except Exception as e:  # noqa: BLE001  (a slow close must not hide the run's result or error)
+                    print(f"bench_sim: closing the Zenoh session: {e}", file=sys.stderr)
+            if drain_thread is not None:
+                drain_thread.join(timeout=5.0)  # its recv() ends with the session; joined before exit
+            conn.close()
     stats = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
     if stats:
         result["missed_deadlines"] = stats[-1].get("missed_deadlines")

@@ -29,7 +29,16 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from offboard import frames  # noqa: E402
-from sitl_stub.autopilot import AttitudeSetpoint, CommandLong, VisionOdometry  # noqa: E402
+from sitl_stub.autopilot import (  # noqa: E402
+    AttitudeSetpoint,
+    CommandLong,
+    VisionOdometry,
+    quat_ned_frd_to_enu_flu_floats,
+)
+
+# ENU/FLU -> NED/FRD is the same map as NED/FRD -> ENU/FLU (both fixed rotations are their own inverses;
+# offboard.frames computes both alike): on 4 floats for the telemetry encoders
+_q_ned_frd = quat_ned_frd_to_enu_flu_floats
 
 __all__ = [
     "UdpLink",
@@ -413,6 +422,10 @@ def _f32(x) -> list[float]:
     return [float(v) for v in x]
 
 
+_ZERO4 = [0.0, 0.0, 0.0, 0.0]
+_NAN21 = [math.nan] * 21
+
+
 def encode_telemetry(mav: mavlink2.MAVLink, name: str, s: TelemetrySnapshot):
     """The message ``name`` for snapshot ``s`` (``None`` if the stub does not produce it)."""
     t_ms = time_boot_ms(s.t_s)
@@ -421,41 +434,47 @@ def encode_telemetry(mav: mavlink2.MAVLink, name: str, s: TelemetrySnapshot):
         return mav.heartbeat_encode(
             mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_PX4, s.base_mode, s.custom_mode, s.system_status
         )
+    # the frequent messages convert frames on plain floats (offboard.frames' maps written out: FLU -> FRD
+    # is (x, -y, -z), ENU -> NED is (y, x, -z)); numpy on 3- and 4-vectors costs more than the encoding
     if name == "ATTITUDE_QUATERNION":
-        q = frames.quat_enu_flu_to_ned_frd(s.attitude_q_enu_flu)
-        w = frames.flu_to_frd(s.omega_flu_rad_s)
-        return mav.attitude_quaternion_encode(t_ms, *_f32(q), *_f32(w), [0.0, 0.0, 0.0, 0.0])
+        qw, qx, qy, qz = _q_ned_frd(*s.attitude_q_enu_flu)
+        wx, wy, wz = s.omega_flu_rad_s
+        return mav.attitude_quaternion_encode(t_ms, qw, qx, qy, qz, float(wx), -float(wy), -float(wz), _ZERO4)
     if name == "ATTITUDE":
         q = frames.quat_enu_flu_to_ned_frd(s.attitude_q_enu_flu)
         roll, pitch, yaw = frames.euler_zyx_from_rotmat(frames.quat_to_rotmat(q))
         w = frames.flu_to_frd(s.omega_flu_rad_s)
         return mav.attitude_encode(t_ms, roll, pitch, yaw, *_f32(w))
     if name == "LOCAL_POSITION_NED":
-        p = frames.enu_to_ned(s.position_enu_m)
-        v = frames.enu_to_ned(s.velocity_enu_m_s)
-        return mav.local_position_ned_encode(t_ms, *_f32(p), *_f32(v))
+        e, n, u = s.position_enu_m
+        ve, vn, vu = s.velocity_enu_m_s
+        return mav.local_position_ned_encode(t_ms, float(n), float(e), -float(u), float(vn), float(ve), -float(vu))
     if name == "ODOMETRY":
-        p = frames.enu_to_ned(s.position_enu_m)
-        q = frames.quat_enu_flu_to_ned_frd(s.attitude_q_enu_flu)
-        # PX4 sends the velocity in the body frame (MAV_FRAME_BODY_FRD)
-        R = frames.quat_to_rotmat(s.attitude_q_enu_flu)
-        v_body = frames.flu_to_frd(R.T @ s.velocity_enu_m_s)
-        w = frames.flu_to_frd(s.omega_flu_rad_s)
-        nan21 = [float("nan")] * 21
+        e, n, u = s.position_enu_m
+        qw, qx, qy, qz = s.attitude_q_enu_flu
+        # PX4 sends the velocity in the body frame (MAV_FRAME_BODY_FRD): R^T v, R of the FLU -> ENU attitude
+        ve, vn, vu = s.velocity_enu_m_s
+        xx, yy, zz = qx * qx, qy * qy, qz * qz
+        xy, xz, yz = qx * qy, qx * qz, qy * qz
+        wx, wy, wz = qw * qx, qw * qy, qw * qz
+        bx = (1.0 - 2.0 * (yy + zz)) * ve + 2.0 * (xy + wz) * vn + 2.0 * (xz - wy) * vu
+        by = 2.0 * (xy - wz) * ve + (1.0 - 2.0 * (xx + zz)) * vn + 2.0 * (yz + wx) * vu
+        bz = 2.0 * (xz + wy) * ve + 2.0 * (yz - wx) * vn + (1.0 - 2.0 * (xx + yy)) * vu
+        ox, oy, oz = s.omega_flu_rad_s
         return mav.odometry_encode(
             t_us,
             mavlink2.MAV_FRAME_LOCAL_NED,
             mavlink2.MAV_FRAME_BODY_FRD,
-            *_f32(p),
-            _f32(q),
-            *_f32(v_body),
-            *_f32(w),
-            nan21,
-            nan21,
+            float(n), float(e), -float(u),
+            list(_q_ned_frd(qw, qx, qy, qz)),
+            float(bx), -float(by), -float(bz),
+            float(ox), -float(oy), -float(oz),
+            _NAN21,
+            _NAN21,
             0,
             mavlink2.MAV_ESTIMATOR_TYPE_AUTOPILOT,
             100,
-        )
+        )  # fmt: skip
     if name == "GLOBAL_POSITION_INT":
         p = s.position_enu_m
         lat, lon = _flat_earth(s.origin_lat_deg, s.origin_lon_deg, p[1], p[0])
@@ -504,9 +523,11 @@ def encode_telemetry(mav: mavlink2.MAVLink, name: str, s: TelemetrySnapshot):
             int(round(s.battery_remaining * 100)),
         )
     if name == "ATTITUDE_TARGET":
-        q = frames.quat_enu_flu_to_ned_frd(s.target_q_enu_flu)
-        w = frames.flu_to_frd(s.target_body_rate_flu_rad_s)
-        return mav.attitude_target_encode(t_ms, s.target_type_mask, _f32(q), *_f32(w), float(s.target_thrust_normalized))
+        q = list(_q_ned_frd(*s.target_q_enu_flu))
+        wx, wy, wz = s.target_body_rate_flu_rad_s
+        return mav.attitude_target_encode(
+            t_ms, s.target_type_mask, q, float(wx), -float(wy), -float(wz), float(s.target_thrust_normalized)
+        )
     if name == "HOME_POSITION":
         h = s.home_enu_m
         p = frames.enu_to_ned(h)

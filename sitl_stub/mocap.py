@@ -242,8 +242,15 @@ class MocapModel:
         if u_dropout < o.dropout_probability:
             nan = math.nan
             return Measurement(t_s, (nan, nan, nan), (nan, nan, nan, nan), seq, True, False)
-        p = np.asarray(true_pose.position_enu_m, dtype=float) + o.position_noise_std_m * normals[0:3]
         outlier = u_outlier < o.outlier_probability
+        if not outlier and o.position_noise_std_m == 0.0 and o.attitude_noise_std_rad == 0.0:
+            # the perfect system (the default): the true pose as floats, without the numpy round trip
+            # (adding 0 * noise would change no bit)
+            px, py, pz = true_pose.position_enu_m
+            qw, qx, qy, qz = true_pose.attitude_q_enu_flu
+            return Measurement(float(t_s), (float(px), float(py), float(pz)),
+                               (float(qw), float(qx), float(qy), float(qz)), seq, False, False)  # fmt: skip
+        p = np.asarray(true_pose.position_enu_m, dtype=float) + o.position_noise_std_m * normals[0:3]
         if outlier:
             direction = normals[6:9] / max(float(np.linalg.norm(normals[6:9])), 1e-12)
             p = p + o.outlier_magnitude_m * direction
@@ -392,6 +399,11 @@ class MocapPublisher:
 
     def stats(self) -> MocapPublisherStats:
         return MocapPublisherStats(self.model.captures, self._published, self._dropouts, self._outliers)
+
+    @property
+    def dropouts(self) -> int:
+        """Captures lost so far (``stats().dropouts``, without building the stats)."""
+        return self._dropouts
 
     def close(self) -> None:
         """Undeclare the liveliness token and the publishers (idempotent)."""

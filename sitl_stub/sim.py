@@ -264,6 +264,7 @@ class VehicleSim:
         self._vision_warn_next_s = -math.inf
         self.statustexts: deque[StatusText] = deque(maxlen=1000)  # the latest texts, for tests and tools
         self._demand = None
+        self._mocap_next_event_s = getattr(mocap, "next_event_time_s", -math.inf)
 
     # messages ---------------------------------------------------------------------
 
@@ -468,18 +469,26 @@ class VehicleSim:
         mocap = self.mocap
         if mocap is None:
             return None
-        next_event_s = getattr(mocap, "next_event_time_s", None)
-        if next_event_s is not None and t_s < next_event_s:
+        if t_s < self._mocap_next_event_s:  # the common case, ~4 steps in 5 at 200 Hz
             return None
-        s = self.quad.state
-        stats = getattr(self.mocap, "stats", None)
-        dropouts_before = stats().dropouts if stats is not None else 0
-        published = self.mocap.on_tick(t_s, Pose(t_s, s.position_enu_m, s.attitude_q_enu_flu))
+        x = self.quad.state_floats()
+        dropouts_before = self._mocap_dropouts()
+        published = mocap.on_tick(t_s, Pose(t_s, np.array(x[0:3]), np.array(x[6:10])))
+        # the publisher's next event changes only in on_tick: read once per call, not per step
+        self._mocap_next_event_s = getattr(mocap, "next_event_time_s", -math.inf)
         if not published:
             return None
-        if stats is not None and stats().dropouts != dropouts_before:
+        if self._mocap_dropouts() != dropouts_before:
             return None  # a lost capture published as NaN: the app cannot answer it, so no sync point
         return max(published)
+
+    def _mocap_dropouts(self) -> int:
+        mocap = self.mocap
+        d = getattr(mocap, "dropouts", None)
+        if d is not None:
+            return d
+        stats = getattr(mocap, "stats", None)
+        return stats().dropouts if stats is not None else 0
 
     def step(self, dt_s: float) -> None:
         """One physics step: autopilot demand -> inner-loop wrench -> physics."""

@@ -256,3 +256,77 @@ def test_setpoint_decoded_by_hand_gives_the_same_autopilot_demand(mask):
     assert type(a) is type(b) and type(a).__name__ in ("AttitudeDemand", "RateDemand")
     for name in a.__dataclass_fields__:
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+
+
+def test_telemetry_frames_are_offboard_frames_conversions():
+    """GIVEN random vehicle states (ENU/FLU)
+    WHEN ATTITUDE_QUATERNION, LOCAL_POSITION_NED, ODOMETRY and ATTITUDE_TARGET are encoded (on floats)
+    THEN their NED/FRD fields are offboard.frames' conversions of the state (float32 on the wire)."""
+    from dataclasses import replace
+
+    from offboard import frames
+    from sitl_stub.mavlink_io import TelemetrySnapshot, encode_telemetry
+
+    rng = np.random.default_rng(8)
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    rx = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+    base = TelemetrySnapshot(
+        t_s=1.0, position_enu_m=np.zeros(3), velocity_enu_m_s=np.zeros(3), attitude_q_enu_flu=np.array([1.0, 0, 0, 0]),
+        omega_flu_rad_s=np.zeros(3), home_enu_m=np.zeros(3), custom_mode=0, base_mode=0, system_status=3,
+        landed_state=1, vision_ok=False, vision_seen=False, prearm_ok=True, battery_voltage_v=12.0,
+        battery_current_a=1.0, battery_remaining=0.9, target_q_enu_flu=np.array([1.0, 0, 0, 0]),
+        target_body_rate_flu_rad_s=np.zeros(3), target_thrust_normalized=0.5, target_type_mask=7,
+        origin_lat_deg=47.0, origin_lon_deg=8.0, origin_alt_m=400.0,
+    )  # fmt: skip
+    for _ in range(200):
+        q, qt = rng.normal(size=4), rng.normal(size=4)
+        s = replace(base, position_enu_m=rng.uniform(-5, 5, 3), velocity_enu_m_s=rng.uniform(-3, 3, 3),
+                    attitude_q_enu_flu=q / np.linalg.norm(q), omega_flu_rad_s=rng.uniform(-2, 2, 3),
+                    target_q_enu_flu=qt / np.linalg.norm(qt), target_body_rate_flu_rad_s=rng.uniform(-2, 2, 3))  # fmt: skip
+        got = {}
+        for name in ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "ODOMETRY", "ATTITUDE_TARGET"):
+            (m,) = rx.parse_buffer(encode_telemetry(mav, name, s).pack(mav))
+            got[name] = m
+        tol = dict(rtol=0, atol=2e-6 * 5)  # float32 on the wire
+        q_ned = frames.quat_enu_flu_to_ned_frd(s.attitude_q_enu_flu)
+        w_frd = frames.flu_to_frd(s.omega_flu_rad_s)
+        aq = got["ATTITUDE_QUATERNION"]
+        np.testing.assert_allclose([aq.q1, aq.q2, aq.q3, aq.q4], q_ned, **tol)
+        np.testing.assert_allclose([aq.rollspeed, aq.pitchspeed, aq.yawspeed], w_frd, **tol)
+        lp = got["LOCAL_POSITION_NED"]
+        np.testing.assert_allclose([lp.x, lp.y, lp.z], frames.enu_to_ned(s.position_enu_m), **tol)
+        np.testing.assert_allclose([lp.vx, lp.vy, lp.vz], frames.enu_to_ned(s.velocity_enu_m_s), **tol)
+        od = got["ODOMETRY"]
+        R = frames.quat_to_rotmat(s.attitude_q_enu_flu)
+        np.testing.assert_allclose([od.x, od.y, od.z], frames.enu_to_ned(s.position_enu_m), **tol)
+        np.testing.assert_allclose(od.q, q_ned, **tol)
+        np.testing.assert_allclose([od.vx, od.vy, od.vz], frames.flu_to_frd(R.T @ s.velocity_enu_m_s), **tol)
+        np.testing.assert_allclose([od.rollspeed, od.pitchspeed, od.yawspeed], w_frd, **tol)
+        at = got["ATTITUDE_TARGET"]
+        np.testing.assert_allclose(at.q, frames.quat_enu_flu_to_ned_frd(s.target_q_enu_flu), **tol)
+        np.testing.assert_allclose([at.body_roll_rate, at.body_pitch_rate, at.body_yaw_rate],
+                                   frames.flu_to_frd(s.target_body_rate_flu_rad_s), **tol)  # fmt: skip
+
+
+def test_bench_client_packer_frames_are_pymavlinks():
+    """GIVEN the lean bench client's SetpointPacker and pymavlink on the same connection state
+    WHEN both pack random setpoints (the packer sharing the sequence counter)
+    THEN the frames are byte for byte pymavlink's, and the sequence number advances as pymavlink's."""
+    from sitl_stub.bench_sim import SetpointPacker
+
+    rng = np.random.default_rng(6)
+    mine = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+    ref = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+    packer = SetpointPacker(mine)
+    for i in range(600):
+        _, f = random_frame(rng)
+        args = (f["time_boot_ms"], f["target_system"], f["target_component"], f["type_mask"], f["q"],
+                f["body_roll_rate"], f["body_pitch_rate"], f["body_yaw_rate"], f["thrust"])  # fmt: skip
+        expected = ref.set_attitude_target_encode(*args).pack(ref)
+        ref.seq = (ref.seq + 1) % 256
+        assert packer.pack(*args) == expected, i
+        assert mine.seq == ref.seq
+    signed = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+    signed.signing.secret_key, signed.signing.sign_outgoing = KEY, True
+    with pytest.raises(ValueError):
+        SetpointPacker(signed)
