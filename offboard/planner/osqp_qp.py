@@ -324,8 +324,16 @@ def _legendre_reduced(problem: PlanningProblem, n_samples: int, orders: set[int]
     lim = problem.limits
     mask = problem.pin_mask(5)
     key = ("legendre", problem.order, mask.shape, mask.tobytes(), n_samples, tuple(sorted(orders)), tuple(_per_axis_orders(lim)))
-    # The null-space rows are dense: the patterns are full.
-    structure = _structure(key, lambda: _Structure(nz, np.ones((nz, nz), bool), np.ones((n * n_samples, nz), bool), len(_per_axis_orders(lim))))
+    def build() -> _Structure:
+        # The null-space rows are dense: the patterns are full. A segment's first sample is
+        # the last of the one before (continuity up to jerk holds for every w): one row, not
+        # two (both active would make the refinement's KKT system singular).
+        repeat = np.zeros((n, n_samples), dtype=bool)
+        repeat[1:, 0] = True
+        return _Structure(nz, np.ones((nz, nz), bool), np.ones((n * n_samples, nz), bool), len(_per_axis_orders(lim)),
+                          keep=np.flatnonzero(~repeat.ravel()))
+
+    structure = _structure(key, build)
     taus = np.linspace(0.0, 1.0, n_samples)
     rows, offsets = {}, {}
     for k in orders:
@@ -643,27 +651,31 @@ def _refine(P: np.ndarray, chol: np.ndarray, q: np.ndarray, w_unc: np.ndarray, A
     ay = np.abs(y)
     scale = max(1.0, float(ay.max())) if y.size else 1.0
     found = np.flatnonzero(ay > 1e-6 * scale)
-    active = dict(zip(found.tolist(), np.where(y[found] > 0, 1.0, -1.0).tolist()))
+    active = dict(zip(found.tolist(), (y[found] > 0).tolist()))  # row -> presses on its upper bound
     for _ in range(max_changes):
-        idx = np.array(sorted(active), dtype=np.intp)
-        side = np.array([active[i] for i in idx.tolist()])
-        solved = _equality_optimum(P, chol, q, w_unc, A[idx], np.where(side > 0, upper[idx], lower[idx]))
+        rows = sorted(active)
+        upper_side = [active[i] for i in rows]
+        idx = np.array(rows, dtype=np.intp)
+        side = np.where(upper_side, 1.0, -1.0)
+        solved = _equality_optimum(P, chol, q, w_unc, A[idx], np.where(upper_side, upper[idx], lower[idx]))
         if solved is None:
             return w, False
         w_ref, mult = solved
         # OSQP's convention: a multiplier > 0 presses on the upper bound, < 0 on the lower.
         wrong = mult * side
-        if idx.size and wrong.min() < -1e-10 * scale:
-            del active[int(idx[int(np.argmin(wrong))])]
+        if rows and wrong.min() < -1e-10 * scale:
+            del active[rows[int(np.argmin(wrong))]]
             continue
+        if not A.shape[0]:
+            return w_ref, True
         Aw = A @ w_ref
-        tol = 1e-9 * max(1.0, float(np.abs(Aw).max())) if Aw.size else 0.0
         over, under = Aw - upper, lower - Aw
         worst = np.maximum(over, under)
-        if worst.size == 0 or worst.max() <= tol:
-            return w_ref, True
         i = int(np.argmax(worst))
-        active[i] = 1.0 if over[i] >= under[i] else -1.0
+        # Holds to 1e-9 relative to the largest |A w| (the max is taken only when needed).
+        if worst[i] <= 1e-9 or worst[i] <= 1e-9 * float(np.abs(Aw).max()):
+            return w_ref, True
+        active[i] = bool(over[i] >= under[i])
     return w, False
 
 
