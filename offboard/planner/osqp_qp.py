@@ -22,7 +22,9 @@ How it is solved:
    derivatives of the closed form (:mod:`.euler_lagrange`): every sample row
    touches one segment, so the matrices are sparse and built from precomputed
    indices. At higher orders they are the null-space coordinates of the
-   equality QP (:mod:`.qp`), ``x = x_p + Z w``.
+   equality QP (:mod:`.qp`), ``x = x_p + Z w``. OSQP gets one row per distinct
+   sample: a segment's first sample is the previous segment's last (continuity
+   up to jerk), and a row no free unknown enters is a constant, checked directly.
 2. Without thrust limits the three axes are independent and share one cost
    matrix and one constraint matrix: one OSQP solver is re-solved per axis with
    new q and bounds, each warm-started at the unconstrained optimum. That solver
@@ -34,7 +36,9 @@ How it is solved:
    one stacked problem, set up each time.
 3. **OSQP finds the active set; linear algebra finishes.** OSQP runs to a modest
    tolerance, then the equality-constrained QP on the constraints it found
-   active is solved exactly (KKT system). The refined point is accepted only
+   active is solved exactly (range-space form on the Cholesky factor of the
+   cost, the KKT system by LU if the active rows are dependent), with a few
+   active-set steps if OSQP's guess was not quite right. The refined point is accepted only
    with a certificate: every inequality holds and every multiplier has the right
    sign, which are the KKT conditions of the convex QP, so it is the exact
    optimum. Otherwise OSQP is run again to a tight tolerance. (This is what
@@ -190,7 +194,7 @@ class _Structure:
         self.p = _CSCPattern(np.triu(p_mask))
         self.a = _CSCPattern(np.tile(row_mask if keep is None else row_mask[keep], (n_blocks, 1)))
         self.osqp_settings = {} if hermite is None else {"scaling": _HERMITE_SCALING}
-        self.solver: osqp.OSQP | None = None
+        self.solver: _Solver | None = None
         self.lock = threading.Lock()
 
 
@@ -565,6 +569,9 @@ def _solve_per_axis(red: _Reduced, lim, problem: PlanningProblem) -> tuple[np.nd
             raise _infeasible(problem)  # a constant row (no free unknown) out of its bounds
     A = _axis_rows(red, lim, st.keep)
     lower, upper = _axis_bounds(red, lim, st.keep)
+    if A.shape != st.a.shape:
+        # Not the structure's size (a null space of unexpected rank): a one-off solver.
+        st = _Structure(red.n, np.ones((red.n, red.n), bool), np.ones((A.shape[0], red.n), bool), 1)
     q = np.ascontiguousarray(red.q.T)  # (3, nz), one contiguous row per axis for OSQP's update
     w0 = np.ascontiguousarray(W0.T)
     with st.lock:
