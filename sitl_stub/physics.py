@@ -647,19 +647,17 @@ def _rk4(s, h, ua, ub, uc, ext, P, pend):
 
 
 def _rk4_rigid(s, h, ua, ub, uc, ext, P):
-    """:func:`_rk4` for the rigid body alone (13 floats, no pendulum), with the four stages of
-    :func:`_deriv` written out.
+    """:func:`_rk4` for the rigid body alone (13 floats, no pendulum) with a diagonal inertia, the four
+    stages of :func:`_deriv` written out.
 
-    The same arithmetic in the same order as ``_rk4(s, h, ua, ub, uc, ext, P, None)``, so the result
-    is identical to the last bit (``tests/sitl/test_physics.py`` checks it); written out because in
-    CPython the four calls, the unpacking of ``P`` and ``ext`` per stage and the 13-element stage
-    tuples cost about as much as the arithmetic.
+    The arithmetic of ``_rk4(s, h, ua, ub, uc, ext, P, None)`` in the same order, without the terms of
+    the zero off-diagonal inertia entries, so the result is identical to the last bit
+    (``tests/sitl/test_physics.py`` checks it); written out because in CPython the four calls, the
+    unpacking of ``P`` and ``ext`` per stage and the 13-element stage tuples cost about as much as the
+    arithmetic. The caller takes the generic :func:`_rk4` when J has off-diagonal entries (a rigid
+    payload off the body's z axis).
     """
-    (
-        inv_m, g,
-        j00, j01, j02, j10, j11, j12, j20, j21, j22,
-        i00, i01, i02, i10, i11, i12, i20, i21, i22,
-    ) = P
+    inv_m, g, j00, _, _, _, j11, _, _, _, j22, i00, _, _, _, i11, _, _, _, i22 = P
     efx, efy, efz, etx, ety, etz = ext
     px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = s
     h2 = 0.5 * h
@@ -672,15 +670,15 @@ def _rk4_rigid(s, h, ua, ub, uc, ext, P):
     tx += etx
     ty += ety
     tz += etz
-    jwx = j00 * wx + j01 * wy + j02 * wz
-    jwy = j10 * wx + j11 * wy + j12 * wz
-    jwz = j20 * wx + j21 * wy + j22 * wz
+    jwx = j00 * wx
+    jwy = j11 * wy
+    jwz = j22 * wz
     mx = tx - (wy * jwz - wz * jwy)
     my = ty - (wz * jwx - wx * jwz)
     mz = tz - (wx * jwy - wy * jwx)
-    dwx1 = i00 * mx + i01 * my + i02 * mz
-    dwy1 = i10 * mx + i11 * my + i12 * mz
-    dwz1 = i20 * mx + i21 * my + i22 * mz
+    dwx1 = i00 * mx
+    dwy1 = i11 * my
+    dwz1 = i22 * mz
     dqw1 = -0.5 * (qx * wx + qy * wy + qz * wz)
     dqx1 = 0.5 * (qw * wx + qy * wz - qz * wy)
     dqy1 = 0.5 * (qw * wy - qx * wz + qz * wx)
@@ -704,15 +702,15 @@ def _rk4_rigid(s, h, ua, ub, uc, ext, P):
     tx += etx
     ty += ety
     tz += etz
-    jwx = j00 * wx_ + j01 * wy_ + j02 * wz_
-    jwy = j10 * wx_ + j11 * wy_ + j12 * wz_
-    jwz = j20 * wx_ + j21 * wy_ + j22 * wz_
+    jwx = j00 * wx_
+    jwy = j11 * wy_
+    jwz = j22 * wz_
     mx = tx - (wy_ * jwz - wz_ * jwy)
     my = ty - (wz_ * jwx - wx_ * jwz)
     mz = tz - (wx_ * jwy - wy_ * jwx)
-    dwx2 = i00 * mx + i01 * my + i02 * mz
-    dwy2 = i10 * mx + i11 * my + i12 * mz
-    dwz2 = i20 * mx + i21 * my + i22 * mz
+    dwx2 = i00 * mx
+    dwy2 = i11 * my
+    dwz2 = i22 * mz
     dqw2 = -0.5 * (qx_ * wx_ + qy_ * wy_ + qz_ * wz_)
     dqx2 = 0.5 * (qw_ * wx_ + qy_ * wz_ - qz_ * wy_)
     dqy2 = 0.5 * (qw_ * wy_ - qx_ * wz_ + qz_ * wx_)
@@ -732,15 +730,15 @@ def _rk4_rigid(s, h, ua, ub, uc, ext, P):
     ax3 = ((2.0 * (qx_ * qz_ + qw_ * qy_)) * bfz + efx) * inv_m
     ay3 = ((2.0 * (qy_ * qz_ - qw_ * qx_)) * bfz + efy) * inv_m
     az3 = ((1.0 - 2.0 * (qx_ * qx_ + qy_ * qy_)) * bfz + efz) * inv_m - g
-    jwx = j00 * wx_ + j01 * wy_ + j02 * wz_
-    jwy = j10 * wx_ + j11 * wy_ + j12 * wz_
-    jwz = j20 * wx_ + j21 * wy_ + j22 * wz_
+    jwx = j00 * wx_
+    jwy = j11 * wy_
+    jwz = j22 * wz_
     mx = tx - (wy_ * jwz - wz_ * jwy)
     my = ty - (wz_ * jwx - wx_ * jwz)
     mz = tz - (wx_ * jwy - wy_ * jwx)
-    dwx3 = i00 * mx + i01 * my + i02 * mz
-    dwy3 = i10 * mx + i11 * my + i12 * mz
-    dwz3 = i20 * mx + i21 * my + i22 * mz
+    dwx3 = i00 * mx
+    dwy3 = i11 * my
+    dwz3 = i22 * mz
     dqw3 = -0.5 * (qx_ * wx_ + qy_ * wy_ + qz_ * wz_)
     dqx3 = 0.5 * (qw_ * wx_ + qy_ * wz_ - qz_ * wy_)
     dqy3 = 0.5 * (qw_ * wy_ - qx_ * wz_ + qz_ * wx_)
@@ -764,15 +762,15 @@ def _rk4_rigid(s, h, ua, ub, uc, ext, P):
     tx += etx
     ty += ety
     tz += etz
-    jwx = j00 * wx_ + j01 * wy_ + j02 * wz_
-    jwy = j10 * wx_ + j11 * wy_ + j12 * wz_
-    jwz = j20 * wx_ + j21 * wy_ + j22 * wz_
+    jwx = j00 * wx_
+    jwy = j11 * wy_
+    jwz = j22 * wz_
     mx = tx - (wy_ * jwz - wz_ * jwy)
     my = ty - (wz_ * jwx - wx_ * jwz)
     mz = tz - (wx_ * jwy - wy_ * jwx)
-    dwx4 = i00 * mx + i01 * my + i02 * mz
-    dwy4 = i10 * mx + i11 * my + i12 * mz
-    dwz4 = i20 * mx + i21 * my + i22 * mz
+    dwx4 = i00 * mx
+    dwy4 = i11 * my
+    dwz4 = i22 * mz
     dqw4 = -0.5 * (qx_ * wx_ + qy_ * wy_ + qz_ * wz_)
     dqx4 = 0.5 * (qw_ * wx_ + qy_ * wz_ - qz_ * wy_)
     dqy4 = 0.5 * (qw_ * wy_ - qx_ * wz_ + qz_ * wx_)
@@ -1105,6 +1103,7 @@ class Quadrotor:
         )
         self._drag_on = bool(o.rotor_drag or o.body_drag)
         self._noise_on = o.disturbance_force_std_n > 0.0 or o.disturbance_torque_std_n_m > 0.0
+        self._j_diagonal = not np.any(J - np.diag(np.diag(J))) and not np.any(Ji - np.diag(np.diag(Ji)))  # _rk4_rigid
         self._P = (
             1.0 / self._mass_rigid, veh.gravity_m_s2,
             *[float(x) for x in J.reshape(-1)],
@@ -1312,7 +1311,7 @@ class Quadrotor:
             self._pend_state = s1[13:19]
             s1 = s1[:13]
         else:
-            s1 = _rk4_rigid(s0, h, ua, ub, uc, ext, P)
+            s1 = _rk4_rigid(s0, h, ua, ub, uc, ext, P) if self._j_diagonal else _rk4(s0, h, ua, ub, uc, ext, P, None)
         n = math.sqrt(s1[6] * s1[6] + s1[7] * s1[7] + s1[8] * s1[8] + s1[9] * s1[9])
         s1[6] /= n
         s1[7] /= n
