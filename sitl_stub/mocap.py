@@ -192,6 +192,10 @@ class MocapModel:
         self._sequence = 0
         self._in_flight: deque[Measurement] = deque()
         self.captures = 0  # captures taken so far, lost ones included
+        self._perfect = (
+            options.position_noise_std_m == 0.0 and options.attitude_noise_std_rad == 0.0
+            and options.dropout_probability == 0.0 and options.outlier_probability == 0.0
+        )  # fmt: skip
 
     @property
     def next_capture_time_s(self) -> float:
@@ -234,22 +238,22 @@ class MocapModel:
 
     def _capture(self, t_s: float, true_pose: Pose) -> Measurement:
         o = self.options
-        # Fixed draws per capture, used or not: determinism independent of the branches.
-        u_dropout, u_outlier = self._rng.random(2)
-        normals = self._rng.standard_normal(9)
         seq = self._sequence
         self._sequence = (seq + 1) & 0xFFFFFFFF
-        if u_dropout < o.dropout_probability:
-            nan = math.nan
-            return Measurement(t_s, (nan, nan, nan), (nan, nan, nan, nan), seq, True, False)
-        outlier = u_outlier < o.outlier_probability
-        if not outlier and o.position_noise_std_m == 0.0 and o.attitude_noise_std_rad == 0.0:
-            # the perfect system (the default): the true pose as floats, without the numpy round trip
-            # (adding 0 * noise would change no bit)
+        if self._perfect:
+            # no noise and no faults: the draws below would be unused, and nothing else reads this
+            # generator, so skipping them changes no output (they cost ~5 us per capture)
             px, py, pz = true_pose.position_enu_m
             qw, qx, qy, qz = true_pose.attitude_q_enu_flu
             return Measurement(float(t_s), (float(px), float(py), float(pz)),
                                (float(qw), float(qx), float(qy), float(qz)), seq, False, False)  # fmt: skip
+        # Fixed draws per capture, used or not: determinism independent of the branches.
+        u_dropout, u_outlier = self._rng.random(2)
+        normals = self._rng.standard_normal(9)
+        if u_dropout < o.dropout_probability:
+            nan = math.nan
+            return Measurement(t_s, (nan, nan, nan), (nan, nan, nan, nan), seq, True, False)
+        outlier = u_outlier < o.outlier_probability
         p = np.asarray(true_pose.position_enu_m, dtype=float) + o.position_noise_std_m * normals[0:3]
         if outlier:
             direction = normals[6:9] / max(float(np.linalg.norm(normals[6:9])), 1e-12)

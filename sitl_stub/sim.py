@@ -612,7 +612,10 @@ class Simulation:
 
     def _engaged(self, wall_s: float) -> bool:
         window = self.sim.lockstep_stream_window_s
-        return any(v.streaming(wall_s, window) for v in self.vehicles)
+        for v in self.vehicles:  # a loop, not any(generator): this runs at every step between sync points
+            if v.streaming(wall_s, window):
+                return True
+        return False
 
     def _pace_to(self, t: float) -> None:
         """Hold simulated time ``t`` until wall time ``wall0 + (t - t0) / speed``."""
