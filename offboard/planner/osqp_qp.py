@@ -444,15 +444,19 @@ def _axis_bounds(red: _Reduced, lim, rows: np.ndarray | None = None) -> tuple[np
         else:
             high = lim.velocity_m_s if k == 1 else lim.acceleration_m_s2
             low = -high
-        off = (red.offsets[k] if rows is None else red.offsets[k][rows]).T
+        # (3, rows): the transposed offsets, one contiguous row per axis (OSQP's update reads
+        # raw memory: no strided views).
+        off = np.ascontiguousarray((red.offsets[k] if rows is None else red.offsets[k][rows]).T)
         lo.append(low[:, None] - off)
         hi.append(high[:, None] - off)
     if not lo:
         return np.zeros((3, 0)), np.zeros((3, 0))
-    # One row per axis, each contiguous: OSQP's update reads raw memory (no strided views);
-    # clipped to OSQP's infinity as its wrapper would (the solver is updated directly).
-    lower = np.ascontiguousarray(np.clip(np.concatenate(lo, axis=1), -_OSQP_INFTY, _OSQP_INFTY))
-    upper = np.ascontiguousarray(np.clip(np.concatenate(hi, axis=1), -_OSQP_INFTY, _OSQP_INFTY))
+    lower, upper = (lo[0], hi[0]) if len(lo) == 1 else (np.concatenate(lo, axis=1), np.concatenate(hi, axis=1))
+    if (lim.position_min_m is None) != (lim.position_max_m is None):
+        # An open side of the box is infinite: OSQP's infinity, as its wrapper would clip
+        # (the solver is updated directly).
+        np.clip(lower, -_OSQP_INFTY, _OSQP_INFTY, out=lower)
+        np.clip(upper, -_OSQP_INFTY, _OSQP_INFTY, out=upper)
     return lower, upper
 
 
