@@ -238,7 +238,8 @@ class InnerLoop:
     def _take_attitude_demand(self, demand: AttitudeDemand) -> None:
         """Convert a new attitude demand once (R_d and feed-forward rates, as arrays and as floats)."""
         self._attitude_demand = demand
-        w, x, y, z = (float(c) for c in demand.attitude_q_enu_flu)
+        w, x, y, z = demand.attitude_q_enu_flu
+        w, x, y, z = float(w), float(x), float(y), float(z)
         # R(q) on floats, the arithmetic of frames.quat_to_rotmat
         xx, yy, zz = x * x, y * y, z * z
         xy, xz, yz = x * y, x * z, y * z

@@ -477,12 +477,14 @@ def _used_fields_finite(sp: AttitudeSetpoint, yaw_rate_only: bool) -> bool:
     ``yaw_sp_move_rate``) the roll and pitch rates are not used whatever the mask says.
     """
     mask = sp.type_mask
-    bits = (TYPEMASK_ROLL_RATE_IGNORE, TYPEMASK_PITCH_RATE_IGNORE, TYPEMASK_YAW_RATE_IGNORE)
-    for axis, (bit, rate) in enumerate(zip(bits, sp.body_rate_frd_rad_s)):
-        if yaw_rate_only and axis < 2:
-            continue
-        if not mask & bit and not math.isfinite(rate):
+    p, q, r = sp.body_rate_frd_rad_s  # per axis, written out: this runs for every setpoint
+    if not yaw_rate_only:
+        if not mask & TYPEMASK_ROLL_RATE_IGNORE and not math.isfinite(p):
             return False
+        if not mask & TYPEMASK_PITCH_RATE_IGNORE and not math.isfinite(q):
+            return False
+    if not mask & TYPEMASK_YAW_RATE_IGNORE and not math.isfinite(r):
+        return False
     if mask & TYPEMASK_THRUST_BODY_SET and sp.thrust_body is not None:
         return math.isfinite(sp.thrust_body[2])
     return bool(mask & TYPEMASK_THROTTLE_IGNORE) or math.isfinite(sp.thrust_normalized)

@@ -1120,6 +1120,10 @@ class Quadrotor:
         reach = max(math.sqrt(x * x + y * y + z * z) for x, y, z in self._hubs)
         self._ge_far = reach + _GE_CUTOFF_RADII * o.rotor_radius_m
         self._ge_top = max([self.world.floor_height_m] + [p.height_m for p in self.world.surfaces])
+        # CoM height above which the contact point is over every surface, whatever the attitude (the
+        # body origin is within |CoM offset| of the CoM, the contact point contact_offset_m below it)
+        com_reach = math.sqrt(cx * cx + cy * cy + cz * cz)
+        self._contact_far_z = self._ge_top + o.contact_offset_m + com_reach + 1e-6
         if self._pend_state is not None:
             d = o.gripper_offset_flu_m
             self._pend = (1.0 / self._payload_mass, d[0], d[1], d[2], o.pendulum_damping_n_s_m)
@@ -1324,7 +1328,8 @@ class Quadrotor:
         self._u_last = (wc, kfs, uc)
         t0 = self._t
         self._t = t0 + h
-        self._contact(s0, t0, h, kfs, wc, ext)
+        if self._in_contact or s1[2] <= self._contact_far_z:  # else _contact would return at once
+            self._contact(s0, t0, h, kfs, wc, ext)
         if self.world.grasp_target is not None and not self._payload:
             self._check_grasp(s0)
         self._update_battery(wc, h)
