@@ -1283,12 +1283,14 @@ class Quadrotor:
             if prev is not None:
                 # Adams-Bashforth: extrapolate the drag to the middle of the step (2nd order).
                 c = 0.5 * h / prev[0]
-                p = prev[1]
-                d = (
-                    d[0] + c * (d[0] - p[0]), d[1] + c * (d[1] - p[1]), d[2] + c * (d[2] - p[2]),
-                    d[3] + c * (d[3] - p[3]), d[4] + c * (d[4] - p[4]), d[5] + c * (d[5] - p[5]),
-                )
-            ext = (ext[0] + d[0], ext[1] + d[1], ext[2] + d[2], ext[3] + d[3], ext[4] + d[4], ext[5] + d[5])
+                d0, d1, d2, d3, d4, d5 = d
+                p0, p1, p2, p3, p4, p5 = prev[1]
+                d = (d0 + c * (d0 - p0), d1 + c * (d1 - p1), d2 + c * (d2 - p2),
+                     d3 + c * (d3 - p3), d4 + c * (d4 - p4), d5 + c * (d5 - p5))  # fmt: skip
+            if ext is _NO_EXT:
+                ext = d  # no disturbance to add (0 + d is d)
+            else:
+                ext = (ext[0] + d[0], ext[1] + d[1], ext[2] + d[2], ext[3] + d[3], ext[4] + d[4], ext[5] + d[5])
         g = self.vehicle.gravity_m_s2
         if self._landed:
             r22 = 1.0 - 2.0 * (s0[7] * s0[7] + s0[8] * s0[8])
