@@ -75,6 +75,7 @@ import math
 from dataclasses import dataclass, replace
 from typing import Callable
 
+import numba
 import numpy as np
 
 from offboard.config import VehicleParams
@@ -646,16 +647,18 @@ def _rk4(s, h, ua, ub, uc, ext, P, pend):
     return [a + h6 * (b + 2.0 * (c + d) + e) for a, b, c, d, e in zip(s, k1, k2, k3, k4)]
 
 
+@numba.njit(cache=True, nogil=True)
 def _rk4_rigid(s, h, ua, ub, uc, ext, P):
     """:func:`_rk4` for the rigid body alone (13 floats, no pendulum) with a diagonal inertia, the four
-    stages of :func:`_deriv` written out.
+    stages of :func:`_deriv` written out; compiled with numba.
 
-    The arithmetic of ``_rk4(s, h, ua, ub, uc, ext, P, None)`` in the same order, without the terms of
-    the zero off-diagonal inertia entries, so the result is identical to the last bit
-    (``tests/sitl/test_physics.py`` checks it); written out because in CPython the four calls, the
-    unpacking of ``P`` and ``ext`` per stage and the 13-element stage tuples cost about as much as the
-    arithmetic. The caller takes the generic :func:`_rk4` when J has off-diagonal entries (a rigid
-    payload off the body's z axis).
+    Takes tuples (``s``: the 13-float state) and returns the new state as a tuple. The arithmetic of
+    ``_rk4(s, h, ua, ub, uc, ext, P, None)`` in the same order (no fast-math), without the terms of the
+    zero off-diagonal inertia entries, so the result is identical to the last bit
+    (``tests/sitl/test_physics.py`` checks it). Compiled: ~3 us per step against ~8 us as plain Python
+    (mostly the tuples crossing into and out of the compiled code); the caller takes the generic
+    :func:`_rk4` when J has off-diagonal entries (a rigid payload off the body's z axis). The first
+    call after a change compiles it (about 2 s, cached in ``__pycache__``).
     """
     inv_m, g, j00, _, _, _, j11, _, _, _, j22, i00, _, _, _, i11, _, _, _, i22 = P
     efx, efy, efz, etx, ety, etz = ext
@@ -777,7 +780,7 @@ def _rk4_rigid(s, h, ua, ub, uc, ext, P):
     dqz4 = 0.5 * (qw_ * wz_ + qx_ * wy_ - qy_ * wx_)
 
     h6 = h / 6.0
-    return [
+    return (
         px + h6 * (vx + 2.0 * (vx2 + vx3) + vx4),
         py + h6 * (vy + 2.0 * (vy2 + vy3) + vy4),
         pz + h6 * (vz + 2.0 * (vz2 + vz3) + vz4),
@@ -791,7 +794,27 @@ def _rk4_rigid(s, h, ua, ub, uc, ext, P):
         wx + h6 * (dwx1 + 2.0 * (dwx2 + dwx3) + dwx4),
         wy + h6 * (dwy1 + 2.0 * (dwy2 + dwy3) + dwy4),
         wz + h6 * (dwz1 + 2.0 * (dwz2 + dwz3) + dwz4),
-    ]
+    )
+
+
+_rotor_terms_compiled = numba.njit(cache=True, nogil=True)(_rotor_terms)
+#: :func:`_drag` compiled (tuples in): ~1 us per step against ~3.5 us
+_drag_compiled = numba.njit(cache=True, nogil=True)(_drag)
+
+
+@numba.njit(cache=True, nogil=True)
+def _rigid_step(s, h, wa, wb, wc, kfs, Pr, ext, P):
+    """One step of the rigid body with a diagonal inertia, compiled: the rotor terms
+    (:func:`_rotor_terms`) at t, t + h/2 and t + h, :func:`_rk4_rigid`, and the quaternion
+    renormalized, as :meth:`Quadrotor._substep` does them in Python for the other cases (same
+    arithmetic, same order). Tuples in; returns ``(state, rotor terms at t + h)``, both tuples.
+    One crossing into compiled code instead of four calls."""
+    ua = _rotor_terms_compiled(wa, kfs, Pr)
+    ub = _rotor_terms_compiled(wb, kfs, Pr)
+    uc = _rotor_terms_compiled(wc, kfs, Pr)
+    x = _rk4_rigid(s, h, ua, ub, uc, ext, P)
+    n = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
+    return (x[0], x[1], x[2], x[3], x[4], x[5], x[6] / n, x[7] / n, x[8] / n, x[9] / n, x[10], x[11], x[12]), uc
 
 
 def _rotmat(qw, qx, qy, qz):
@@ -1277,7 +1300,7 @@ class Quadrotor:
         kfs = self._thrust_coefficients(s0) if o.ground_effect else self._kfs_const
         ext = self._ext() if self._noise_on else _NO_EXT
         if self._drag_on:
-            d = _drag(s0, wa, self._Pd)
+            d = _drag_compiled(tuple(s0), tuple(wa), self._Pd)
             prev = self._drag_prev
             self._drag_prev = (h, d)
             if prev is not None:
@@ -1304,25 +1327,29 @@ class Quadrotor:
         pend = self._pend
         P = self._P
         Pr = self._Pr
-        ub = _rotor_terms(wb, kfs, Pr)
-        if wa is wb:
-            ua = ub
-        elif wa is self._u_last[0] and kfs is self._u_last[1]:
-            ua = self._u_last[2]  # the end of the previous step
+        if pend is None and self._j_diagonal:  # the common case, compiled in one call
+            s1, uc = _rigid_step(tuple(s0), h, tuple(wa), tuple(wb), tuple(wc), kfs, Pr, ext, P)
+            s1 = list(s1)
         else:
-            ua = _rotor_terms(wa, kfs, Pr)
-        uc = ub if wc is wb else _rotor_terms(wc, kfs, Pr)
-        if pend is not None:
-            s1 = _rk4(s0 + self._pend_state, h, ua, ub, uc, ext, P, pend)
-            self._pend_state = s1[13:19]
-            s1 = s1[:13]
-        else:
-            s1 = _rk4_rigid(s0, h, ua, ub, uc, ext, P) if self._j_diagonal else _rk4(s0, h, ua, ub, uc, ext, P, None)
-        n = math.sqrt(s1[6] * s1[6] + s1[7] * s1[7] + s1[8] * s1[8] + s1[9] * s1[9])
-        s1[6] /= n
-        s1[7] /= n
-        s1[8] /= n
-        s1[9] /= n
+            ub = _rotor_terms(wb, kfs, Pr)
+            if wa is wb:
+                ua = ub
+            elif wa is self._u_last[0] and kfs is self._u_last[1]:
+                ua = self._u_last[2]  # the end of the previous step
+            else:
+                ua = _rotor_terms(wa, kfs, Pr)
+            uc = ub if wc is wb else _rotor_terms(wc, kfs, Pr)
+            if pend is not None:
+                s1 = _rk4(s0 + self._pend_state, h, ua, ub, uc, ext, P, pend)
+                self._pend_state = s1[13:19]
+                s1 = s1[:13]
+            else:
+                s1 = _rk4(s0, h, ua, ub, uc, ext, P, None)
+            n = math.sqrt(s1[6] * s1[6] + s1[7] * s1[7] + s1[8] * s1[8] + s1[9] * s1[9])
+            s1[6] /= n
+            s1[7] /= n
+            s1[8] /= n
+            s1[9] /= n
         self._s = s1
         if pend is not None:
             self._project_pendulum()

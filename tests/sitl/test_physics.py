@@ -775,7 +775,7 @@ def test_written_out_rigid_rk4_is_the_generic_rk4_to_the_last_bit():
         ext = tuple(rng.uniform(-0.2, 0.2, 6).tolist())
         J = np.diag(rng.uniform(2e-3, 5e-3, 3))
         P = (1.0 / rng.uniform(0.3, 1.5), G, *J.reshape(-1).tolist(), *np.linalg.inv(J).reshape(-1).tolist())
-        assert _rk4_rigid(s, h, ua, ub, uc, ext, P) == _rk4(s, h, ua, ub, uc, ext, P, None)
+        assert list(_rk4_rigid(tuple(s), h, ua, ub, uc, ext, P)) == _rk4(s, h, ua, ub, uc, ext, P, None)
 
 
 def test_allocate_list_inverts_the_mixer_in_range_and_stays_in_the_limits():
@@ -798,3 +798,36 @@ def test_allocate_list_inverts_the_mixer_in_range_and_stays_in_the_limits():
             inside += 1
             np.testing.assert_allclose(mixer_output(np.array(w)), u, rtol=1e-9, atol=1e-12)
     assert inside > 50
+
+
+def test_compiled_rigid_step_is_the_python_step_to_the_last_bit():
+    """GIVEN random states, rotor speeds, ground-effect coefficients, external wrenches, diagonal inertias
+    WHEN one step is taken by the compiled kernel and by the Python functions it stands for (rotor terms
+    at the three stage times, generic RK4, quaternion renormalized), and the drag is computed compiled
+    and in Python
+    THEN state, end-of-step rotor terms and drag are identical, bit for bit."""
+    import math as m
+
+    from sitl_stub.physics import _drag, _drag_compiled, _rigid_step, _rk4, _rotor_terms
+
+    rng = np.random.default_rng(12)
+    quad = Quadrotor(VEHICLE, World(), PhysicsOptions())
+    Pr = quad._Pr
+    for _ in range(300):
+        s = rng.uniform(-3.0, 3.0, 13)
+        s[6:10] /= np.linalg.norm(s[6:10])
+        s = s.tolist()
+        h = float(rng.choice([1e-4, 1e-3, 2e-3]))
+        wa, wb, wc = (tuple(rng.uniform(100.0, 800.0, 4).tolist()) for _ in range(3))
+        kfs = tuple((VEHICLE.k_f * rng.uniform(1.0, 1.3, 4)).tolist())
+        ext = tuple(rng.uniform(-0.2, 0.2, 6).tolist())
+        J = np.diag(rng.uniform(2e-3, 5e-3, 3))
+        P = (1.0 / rng.uniform(0.3, 1.5), G, *J.reshape(-1).tolist(), *np.linalg.inv(J).reshape(-1).tolist())
+        ua, ub, uc = (_rotor_terms(w, kfs, Pr) for w in (wa, wb, wc))
+        ref = _rk4(s, h, ua, ub, uc, ext, P, None)
+        n = m.sqrt(ref[6] * ref[6] + ref[7] * ref[7] + ref[8] * ref[8] + ref[9] * ref[9])
+        ref[6:10] = [ref[6] / n, ref[7] / n, ref[8] / n, ref[9] / n]
+        got, got_uc = _rigid_step(tuple(s), h, wa, wb, wc, kfs, Pr, ext, P)
+        assert list(got) == ref
+        assert got_uc == uc
+        assert _drag_compiled(tuple(s), wa, quad._Pd) == _drag(s, wa, quad._Pd)
