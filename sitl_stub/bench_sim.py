@@ -2,10 +2,16 @@
 
 :func:`run` starts ``python -m sitl_stub --lockstep`` in a subprocess (its own
 core: the client must not share the stub's interpreter lock), and plays the
-app in this process with pymavlink: it arms, starts OFFBOARD and answers every
+app in this process: it arms and starts OFFBOARD with pymavlink, and answers every
 mocap tick with one SET_ATTITUDE_TARGET (level attitude, thrust = hover thrust
 + a PD on altitude), stamped with the tick's capture time as the lockstep
-contract asks (:mod:`sitl_stub.sim`).
+contract asks (:mod:`sitl_stub.sim`). The client is kept lean, as the app's tick
+would be: the pose is decoded with :mod:`offboard.wire` in the Zenoh callback,
+the setpoint is packed by :class:`SetpointPacker` (pymavlink's layout and CRC, the
+connection's sequence number: a real MAVLink 2 frame) and sent at once, and the
+main thread parses no telemetry while the run is timed. Measured here: a Zenoh
+callback answers faster than a FIFO channel drained by a blocked thread
+(``zenoh_receive="fifo"``), and an express (unbatched) publisher gains nothing.
 
 Two tick sources:
 
@@ -410,7 +416,7 @@ def _docs_body(result: dict) -> str:
 (`sitl_stub/bench_physics.py`: the Hummingbird near 1.5 m, rotor commands changing every step) and the
 lockstep loop (`python -m sitl_stub --lockstep` in a subprocess, answered by a trivial hover client in
 the benchmark's process: level attitude, hover thrust plus a PD on altitude, one SET_ATTITUDE_TARGET
-per mocap pose over Zenoh). Real-time factor = simulated s per s; wall clock, and process CPU time
+per mocap pose over Zenoh, answered in the Zenoh callback with a frame packed from pymavlink's layout). Real-time factor = simulated s per s; wall clock, and process CPU time
 (the physics: this process; the lockstep loop: the stub process, all its threads). Medians of
 {result['runs']} runs of {result['seconds_sim']:g} simulated s.
 

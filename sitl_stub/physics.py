@@ -60,7 +60,11 @@ Everything here is pure and deterministic: no clock, no I/O; randomness (optiona
 force/torque disturbances) comes from a generator seeded by ``PhysicsOptions.seed``.
 
 The hot loop uses plain Python floats: for 3-vectors and quaternions that is about ten
-times faster than numpy in CPython (measured in :mod:`sitl_stub.bench_physics`).
+times faster than numpy in CPython (measured in :mod:`sitl_stub.bench_physics`). The
+rigid-body step (rotor terms, RK4, renormalization: :func:`_rigid_step`) and the drag are
+compiled with numba, bit-identical to the Python functions they are built from (the
+pendulum and a full inertia matrix take the Python path); the first run after a change
+compiles them (~2 s, cached in ``__pycache__``).
 
 Commands that vary within a step: :meth:`Quadrotor.step` also takes a function of
 time, sampled at the RK4 stage times, so a smooth open-loop input (e.g. the flatness
