@@ -46,6 +46,7 @@ __all__ = [
     "TelemetrySnapshot",
     "DEFAULT_RATES_HZ",
     "encode_telemetry",
+    "telemetry_payload",
     "decode_command",
     "decode_attitude_target",
     "decode_set_attitude_target_frame",
@@ -75,6 +76,17 @@ _SAT_UNPACK = _SAT.unpacker.unpack
 _SAT_SIZE = _SAT.unpacker.size
 _SAT_CRC_EXTRA = bytes([_SAT.crc_extra])  # 49 for message 82
 _X25 = mavlink2.x25crc
+_HEADER_V2 = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sysid, compid, msgid (24 bit)
+_CRC = struct.Struct("<H")
+
+
+class _CrcExtra(dict):
+    def __missing__(self, cls) -> bytes:
+        self[cls] = b = bytes([cls.crc_extra])
+        return b
+
+
+_CRC_EXTRA = _CrcExtra()
 
 
 class AttitudeTargetFrame:
@@ -237,6 +249,30 @@ class UdpLink:
             # ("new stream" more than one minute behind its own timestamp, as the spec says)
             self.mav.signing.timestamp = max(self.mav.signing.timestamp, signing_timestamp_now())
         self.write(msg.pack(self.mav))
+        # the sequence number advances per message on the link, as PX4's (pymavlink's MAVLink.send does
+        # this; packing alone does not, and every message went out with sequence number 0)
+        self.mav.seq = (self.mav.seq + 1) % 256
+
+    def send_payload(self, msg_class, payload: bytes) -> bool:
+        """Frame and send one message from its packed payload (``msg_class.unpacker`` layout), unsigned
+        links only: the frame is pymavlink's (trailing zeros dropped, CRC with the class's CRC_EXTRA,
+        this link's sequence number, which advances). Returns False on a signing link, where nothing
+        is sent (the caller packs through pymavlink). ~3 us against ~10 us for pymavlink's objects."""
+        mav = self.mav
+        if mav.signing.sign_outgoing:
+            return False
+        n = len(payload)
+        while n > 1 and payload[n - 1] == 0:
+            n -= 1
+        if n != len(payload):
+            payload = payload[:n]
+        msg_id = msg_class.id
+        seq = mav.seq
+        head = _HEADER_V2.pack(0xFD, n, 0, 0, seq, mav.srcSystem, mav.srcComponent, msg_id & 0xFFFF, msg_id >> 16)
+        crc = _X25(head[1:] + payload + _CRC_EXTRA[msg_class]).crc
+        self.write(head + payload + _CRC.pack(crc))
+        mav.seq = (seq + 1) % 256
+        return True
 
     def receive(self) -> list:
         """Every complete, accepted message waiting on the socket (non-blocking).
@@ -555,6 +591,51 @@ def encode_telemetry(mav: mavlink2.MAVLink, name: str, s: TelemetrySnapshot):
         # PX4 encodes version as major<<24 | minor<<16 | patch<<8 | type (255 = release)
         version = (1 << 24) | (15 << 16) | (0 << 8) | 0xFF
         return mav.autopilot_version_encode(caps, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 1, [0] * 18)
+    return None
+
+
+_AQ = mavlink2.MAVLink_attitude_quaternion_message
+_LPN = mavlink2.MAVLink_local_position_ned_message
+_ODOM = mavlink2.MAVLink_odometry_message
+_AT = mavlink2.MAVLink_attitude_target_message
+_ODOM_TAIL = (*_NAN21, *_NAN21, mavlink2.MAV_FRAME_LOCAL_NED, mavlink2.MAV_FRAME_BODY_FRD, 0,
+              mavlink2.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100)  # fmt: skip
+
+
+def telemetry_payload(name: str, s: TelemetrySnapshot):
+    """``(message class, packed payload)`` of the four frequent telemetry messages (ATTITUDE_QUATERNION,
+    LOCAL_POSITION_NED, ODOMETRY, ATTITUDE_TARGET: 120 of PX4's ~140 per second), else ``None``.
+
+    The fields are those of :func:`encode_telemetry`, packed straight into the message class's own
+    wire layout (``unpacker``) for :meth:`UdpLink.send_payload`, without pymavlink's message objects;
+    the bytes are the same (``tests/sitl/test_mavlink_io.py``).
+    """
+    if name == "ATTITUDE_QUATERNION":
+        qw, qx, qy, qz = _q_ned_frd(*s.attitude_q_enu_flu)
+        wx, wy, wz = s.omega_flu_rad_s
+        return _AQ, _AQ.unpacker.pack(time_boot_ms(s.t_s), qw, qx, qy, qz, wx, -wy, -wz, 0.0, 0.0, 0.0, 0.0)
+    if name == "LOCAL_POSITION_NED":
+        e, n, u = s.position_enu_m
+        ve, vn, vu = s.velocity_enu_m_s
+        return _LPN, _LPN.unpacker.pack(time_boot_ms(s.t_s), n, e, -u, vn, ve, -vu)
+    if name == "ODOMETRY":
+        e, n, u = s.position_enu_m
+        qw, qx, qy, qz = s.attitude_q_enu_flu
+        ve, vn, vu = s.velocity_enu_m_s
+        xx, yy, zz = qx * qx, qy * qy, qz * qz
+        xy, xz, yz = qx * qy, qx * qz, qy * qz
+        wx, wy, wz = qw * qx, qw * qy, qw * qz
+        bx = (1.0 - 2.0 * (yy + zz)) * ve + 2.0 * (xy + wz) * vn + 2.0 * (xz - wy) * vu
+        by = 2.0 * (xy - wz) * ve + (1.0 - 2.0 * (xx + zz)) * vn + 2.0 * (yz + wx) * vu
+        bz = 2.0 * (xz + wy) * ve + 2.0 * (yz - wx) * vn + (1.0 - 2.0 * (xx + yy)) * vu
+        ox, oy, oz = s.omega_flu_rad_s
+        return _ODOM, _ODOM.unpacker.pack(
+            int(round(s.t_s * 1e6)), n, e, -u, *_q_ned_frd(qw, qx, qy, qz), bx, -by, -bz, ox, -oy, -oz, *_ODOM_TAIL
+        )
+    if name == "ATTITUDE_TARGET":
+        wx, wy, wz = s.target_body_rate_flu_rad_s
+        return _AT, _AT.unpacker.pack(time_boot_ms(s.t_s), *_q_ned_frd(*s.target_q_enu_flu), wx, -wy, -wz,
+                                      float(s.target_thrust_normalized), s.target_type_mask)  # fmt: skip
     return None
 
 

@@ -94,6 +94,7 @@ from sitl_stub.mavlink_io import (
     encode_telemetry,
     mavlink2,
     statustext_messages,
+    telemetry_payload,
     time_boot_ms,
 )
 
@@ -453,6 +454,9 @@ class VehicleSim:
             for name in ls.scheduler.due(t_s):
                 if snap is None:
                     snap = self.snapshot(t_s)
+                fast = telemetry_payload(name, snap)  # the frequent ones packed without pymavlink's objects
+                if fast is not None and ls.link.send_payload(*fast):
+                    continue
                 m = encode_telemetry(ls.link.mav, name, snap)
                 if m is not None:
                     ls.link.send(m)

@@ -330,3 +330,62 @@ def test_bench_client_packer_frames_are_pymavlinks():
     signed.signing.secret_key, signed.signing.sign_outgoing = KEY, True
     with pytest.raises(ValueError):
         SetpointPacker(signed)
+
+
+def random_snapshot(rng):
+    from sitl_stub.mavlink_io import TelemetrySnapshot
+
+    q, qt = rng.normal(size=4), rng.normal(size=4)
+    return TelemetrySnapshot(
+        t_s=float(rng.uniform(0, 5000)), position_enu_m=rng.uniform(-5, 5, 3), velocity_enu_m_s=rng.uniform(-3, 3, 3),
+        attitude_q_enu_flu=q / np.linalg.norm(q), omega_flu_rad_s=rng.uniform(-2, 2, 3), home_enu_m=np.zeros(3),
+        custom_mode=0, base_mode=0, system_status=3, landed_state=1, vision_ok=False, vision_seen=False,
+        prearm_ok=True, battery_voltage_v=12.0, battery_current_a=1.0, battery_remaining=0.9,
+        target_q_enu_flu=qt / np.linalg.norm(qt), target_body_rate_flu_rad_s=rng.uniform(-2, 2, 3) * (rng.random() < 0.8),
+        target_thrust_normalized=float(rng.uniform(0, 1)) * (rng.random() < 0.8), target_type_mask=int(rng.choice([0, 7, 128])),
+        origin_lat_deg=47.0, origin_lon_deg=8.0, origin_alt_m=400.0,
+    )  # fmt: skip
+
+
+def test_fast_telemetry_frames_are_pymavlinks_and_sequence_numbers_advance():
+    """GIVEN random snapshots and an unsigned link
+    WHEN the four frequent telemetry messages are framed from their payloads (the simulator's path)
+    THEN each frame is byte for byte pymavlink's packing of encode_telemetry's message with the same
+    sequence number, and the link's sequence number advances by one per message, wrapping at 256, on
+    both paths (PX4 numbers its messages; the stub sent all with 0 before)."""
+    from sitl_stub.mavlink_io import encode_telemetry, telemetry_payload
+
+    rng = np.random.default_rng(13)
+    link = UdpLink("onboard", 0, 9)
+    sent: list[bytes] = []
+    link.write = sent.append  # the frames, not the socket
+    ref = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    try:
+        for i in range(300):
+            s = random_snapshot(rng)
+            for name in ("ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "ODOMETRY", "ATTITUDE_TARGET"):
+                ref.seq = link.mav.seq
+                expected = encode_telemetry(ref, name, s).pack(ref)
+                assert link.send_payload(*telemetry_payload(name, s))
+                assert sent[-1] == expected, (i, name)
+            seq = link.mav.seq
+            link.send(link.mav.heartbeat_encode(6, 12, 0, 0, 0))  # the pymavlink path advances it too
+            assert link.mav.seq == (seq + 1) % 256 and sent[-1][4] == seq
+        assert [f[4] for f in sent[:300]] == [k % 256 for k in range(300)]
+    finally:
+        link.close()
+
+
+def test_fast_telemetry_declines_a_signing_link():
+    """GIVEN a signing link WHEN a telemetry payload is offered THEN nothing is sent (the caller signs
+    through pymavlink)."""
+    from sitl_stub.mavlink_io import telemetry_payload
+
+    link = UdpLink("onboard", 0, 9, signing_key=KEY)
+    sent: list[bytes] = []
+    link.write = sent.append
+    try:
+        assert not link.send_payload(*telemetry_payload("LOCAL_POSITION_NED", random_snapshot(np.random.default_rng(1))))
+        assert sent == [] and link.mav.seq == 0
+    finally:
+        link.close()
