@@ -58,10 +58,11 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Callable
 
+import numba
 import numpy as np
 import osqp
 import scipy.sparse as sp
-from scipy.linalg.lapack import dgesv, dposv, dpotrs
+from scipy.linalg.lapack import dposv
 
 from offboard.config import ConfigError, VehicleParams, load_vehicle
 from offboard.planner.euler_lagrange import _POW2, HermiteStructure, hermite_cost_matrix, hermite_matrix_inverse
@@ -531,11 +532,11 @@ class _Solver:
         return x, y, int(info.iter), int(info.status_val), info.status
 
 
-def _run(solver: _Solver, problem: PlanningProblem, P, chol, q, A, lower, upper, w0) -> tuple[np.ndarray, int]:
+def _run(solver: _Solver, problem: PlanningProblem, P, L, q, A, lower, upper, w0) -> tuple[np.ndarray, int]:
     """Solve the set-up problem from (w0, y = 0) and finish on its active set (module docstring, 3).
 
-    ``w0`` is the unconstrained optimum ``-P^-1 q`` and ``chol`` the Cholesky factor of
-    P (LAPACK dposv's), both reused by the refinement.
+    ``w0`` is the unconstrained optimum ``-P^-1 q`` and ``L`` the lower Cholesky factor
+    of P (C-ordered; only its lower triangle is read), both reused by the refinement.
     A loose, short OSQP run usually identifies the active set, and the exact
     refinement certifies the optimum; OSQP's own status does not matter then (on
     thin feasible sets ADMM may creep for thousands of iterations while its
@@ -551,7 +552,7 @@ def _run(solver: _Solver, problem: PlanningProblem, P, chol, q, A, lower, upper,
         if status in (osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE, osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE):
             raise _infeasible(problem)
         if np.all(np.isfinite(x)):
-            w, certified = _refine(P, chol, q, w0, A, lower, upper, x, y)
+            w, certified = _refine(P, L, q, w0, A, lower, upper, x, y)
             if certified:
                 return w, iterations
     if status not in (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE):
@@ -596,7 +597,7 @@ def _solve_per_axis(red: _Reduced, lim, problem: PlanningProblem) -> tuple[np.nd
             for a in range(3):
                 if a or not fresh:
                     solver.update_vectors(q[a], lower[a], upper[a])
-                W[:, a], it = _run(solver, problem, red.P, chol, q[a], A, lower[a], upper[a], w0[a])
+                W[:, a], it = _run(solver, problem, red.P, chol.T, q[a], A, lower[a], upper[a], w0[a])
                 iterations += it
         except BaseException:
             st.solver = None  # a solver left mid-way by an error is not reused
@@ -640,11 +641,11 @@ def _solve_coupled(red: _Reduced, lim, vehicle: VehicleParams, problem: Planning
     if info != 0:
         raise PlanError("waypoints: the cost is not positive definite: too few boundary conditions")
     solver = _Solver(sp.csc_matrix(np.triu(P)), q, sp.csc_matrix(A), lower, upper)
-    w, iterations = _run(solver, problem, P, chol, q, A.toarray(), lower, upper, w0)
+    w, iterations = _run(solver, problem, P, chol.T, q, A.toarray(), lower, upper, w0)
     return w.reshape(3, nz).T, iterations
 
 
-def _refine(P: np.ndarray, chol: np.ndarray, q: np.ndarray, w_unc: np.ndarray, A: np.ndarray, lower: np.ndarray,
+def _refine(P: np.ndarray, L: np.ndarray, q: np.ndarray, w_unc: np.ndarray, A: np.ndarray, lower: np.ndarray,
             upper: np.ndarray, w: np.ndarray, y: np.ndarray, max_changes: int = 25) -> tuple[np.ndarray, bool]:
     """Exact optimum from OSQP's active set, with a KKT certificate (module docstring, 3).
 
@@ -655,75 +656,15 @@ def _refine(P: np.ndarray, chol: np.ndarray, q: np.ndarray, w_unc: np.ndarray, A
     two neighbouring sample points). Returns (w, True) once every inequality holds
     and every multiplier has the sign of its bound, the KKT conditions of this
     convex QP; otherwise (OSQP's w, False). ``A`` is the dense (m, n) constraint
-    matrix, ``w_unc = -P^-1 q`` and ``chol`` P's Cholesky factor. The active rows are
-    taken in index order, so the result depends only on the final active set, not on
-    the path to it.
+    matrix, ``w_unc = -P^-1 q`` and ``L`` P's lower Cholesky factor, C-ordered (the
+    transpose of LAPACK dposv's upper one; only the lower triangle is read). The active
+    rows are taken in index order, so the result depends only on the final active
+    set, not on the path to it. The loop is :func:`_refine_kernel` (compiled).
     """
-    ay = np.abs(y)
-    scale = max(1.0, float(ay.max())) if y.size else 1.0
-    found = np.flatnonzero(ay > 1e-6 * scale)
-    active = dict(zip(found.tolist(), (y[found] > 0).tolist()))  # row -> presses on its upper bound
-    for _ in range(max_changes):
-        rows = sorted(active)
-        upper_side = [active[i] for i in rows]
-        idx = np.array(rows, dtype=np.intp)
-        side = np.where(upper_side, 1.0, -1.0)
-        solved = _equality_optimum(P, chol, q, w_unc, A[idx], np.where(upper_side, upper[idx], lower[idx]))
-        if solved is None:
-            return w, False
-        w_ref, mult = solved
-        # OSQP's convention: a multiplier > 0 presses on the upper bound, < 0 on the lower.
-        wrong = mult * side
-        if rows and wrong.min() < -1e-10 * scale:
-            del active[rows[int(np.argmin(wrong))]]
-            continue
-        if not A.shape[0]:
-            return w_ref, True
-        Aw = A @ w_ref
-        over, under = Aw - upper, lower - Aw
-        worst = np.maximum(over, under)
-        i = int(np.argmax(worst))
-        # Holds to 1e-9 relative to the largest |A w| (the max is taken only when needed).
-        if worst[i] <= 1e-9 or worst[i] <= 1e-9 * float(np.abs(Aw).max()):
-            return w_ref, True
-        active[i] = bool(over[i] >= under[i])
+    out = np.empty(w_unc.shape[0])
+    if _refine_kernel(L, P, q, w_unc, A, lower, upper, y, max_changes, out):
+        return out, True
     return w, False
-
-
-def _equality_optimum(P: np.ndarray, chol: np.ndarray, q: np.ndarray, w_unc: np.ndarray, As: np.ndarray,
-                      b: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """(w, multipliers) of min 1/2 w^T P w + q^T w s.t. As w = b, or None if singular.
-
-    Range-space form, on P's Cholesky factor: with G = P^-1 As^T, the multipliers solve
-    ``(As G) lam = As w_unc - b`` (k x k, positive definite for independent rows) and
-    ``w = w_unc - G lam``; a few small LAPACK calls instead of the (n + k) KKT system. If
-    the active rows are dependent (two thrust facets at one sample), the KKT system
-    ``[[P, As^T], [As, 0]]`` is solved by LU instead, as before.
-    """
-    k = b.size
-    if k == 0:
-        return w_unc, np.zeros(0)
-    G, info = dpotrs(chol, As.T)  # P^-1 As^T (As.T is Fortran-ordered: no copy)
-    if info == 0:
-        _, lam, info = dposv(As @ G, As @ w_unc - b)
-        if info == 0:
-            return w_unc - G @ lam, lam
-    n = w_unc.size
-    kkt = np.zeros((n + k, n + k))
-    kkt[:n, :n] = P
-    kkt[:n, n:] = As.T
-    kkt[n:, :n] = As
-    rhs = np.concatenate([-q, b])
-    _, _, sol, info = dgesv(kkt, rhs)
-    if info != 0:
-        # An exactly singular pivot: numpy's LAPACK usually still returns a solution whose
-        # wrong-signed multiplier the next step drops; only if it too finds the system
-        # singular, give up.
-        try:
-            sol = np.linalg.solve(kkt, rhs)
-        except np.linalg.LinAlgError:
-            return None
-    return sol[:n], sol[n:]
 
 
 def vehicle_of(problem: PlanningProblem) -> VehicleParams:
@@ -803,79 +744,368 @@ def _any_pin_beyond_limits(problem: PlanningProblem, vehicle) -> bool:
 
 
 def _grid_derivatives(times_s: np.ndarray, coeffs: np.ndarray, t: np.ndarray, orders) -> dict[int, np.ndarray]:
-    """{k: (N, 3) k-th time derivative of position at the sorted times t}, m/s^k.
+    """{k: (N, 3) k-th time derivative of position (k <= 2) at the sorted times t}, m/s^k, as
+    the dense check evaluates them (:func:`_grid_kernel`, which returns them on request).
 
     The same polynomials as ``Trajectory.position_derivative`` (segment i on
-    [t_i, t_i+1), the last one closed, tau = (t - t_i) / T_i), evaluated with one
-    small matrix product per segment and order on the powers of tau.
+    [t_i, t_i+1), the last one closed, tau = (t - t_i) / T_i).
     """
-    n, d1, _ = coeffs.shape
-    T = np.diff(times_s)
-    # t is sorted: segment i's points are one slice (the grid's start is times_s[0]).
-    starts = np.searchsorted(t, times_s[:-1], side="left")
-    starts[0] = 0
-    cuts = starts.tolist() + [t.size]
-    seg = np.repeat(np.arange(n), np.diff(cuts))
-    tau = (t - times_s[seg]) / T[seg]
-    powers = np.empty((d1, t.size))  # powers[j] = tau^j, row by row (contiguous; np.vander is slower)
-    powers[0] = 1.0
-    for j in range(1, d1):
-        np.multiply(powers[j - 1], tau, out=powers[j])
-    out = {}
-    for k in orders:
-        Dk = coeffs[:, k:, :] * derivative_factors(d1 - 1, k)[k:, None] * (T ** -float(k))[:, None, None]
-        vals = np.empty((t.size, 3))
-        for i in range(n):
-            a, b = cuts[i], cuts[i + 1]
-            vals[a:b] = powers[: d1 - k, a:b].T @ Dk[i]  # (points, d1 - k) @ (d1 - k, 3)
-        out[k] = vals
-    return out
+    t = _c64(t)
+    bounds = np.empty((2, 10))
+    bounds[0], bounds[1] = np.inf, -np.inf
+    values = np.empty((t.size, 9))
+    _grid_kernel(_c64(times_s), _c64(coeffs), t, bounds, 0.0, 0.0, 0.0,
+                 np.empty((2, 10), dtype=np.int64), np.empty((2, 10)), values)
+    return {k: values[:, 3 * k : 3 * k + 3] for k in orders}
+
+
+# Quantities of the dense check (columns of :func:`_grid_kernel`'s bounds): |r'_a|, |r''_a|, r_a, u1.
+_Q_VEL, _Q_ACC, _Q_POS, _Q_THRUST = 0, 3, 6, 9
+_NAMES = tuple([f"|velocity {a}| m/s" for a in "xyz"] + [f"|acceleration {a}| m/s^2" for a in "xyz"]
+               + [f"position {a} m" for a in "xyz"] + ["thrust N"])
+_NO_VALUES = np.empty((0, 9))
+
+
+def _c64(a: np.ndarray) -> np.ndarray:
+    """``a`` as a C-contiguous, writable float64 array (a copy only if it is not one): the one
+    array type the compiled kernels are specialized on."""
+    if a.dtype == np.float64 and a.flags.c_contiguous and a.flags.writeable:
+        return a
+    return np.array(a, dtype=np.float64, order="C")
 
 
 def _dense_check(times_s: np.ndarray, coeffs: np.ndarray, problem: PlanningProblem, vehicle, n_samples: int) -> tuple[LimitViolation, ...]:
-    """Check every limit on a grid 10x denser than the sample points; first violation of each."""
+    """Check every limit on a grid 10x denser than the sample points; first violation of each.
+
+    Reported in the order velocity x, y, z; acceleration x, y, z; position x (max, then
+    min), y, z; thrust (max, then min), each at the first grid point beyond its bound by
+    more than 1e-6. Evaluation and search are one compiled pass (:func:`_grid_kernel`).
+    """
     lim = problem.limits
-    t = np.linspace(times_s[0], times_s[-1], 10 * n_samples + 1)
-    out: list[LimitViolation] = []
-    tol = 1e-6
-    orders = []
+    bounds = np.empty((2, 10))  # [upper, lower] bound of every quantity; +-inf where there is none
+    bounds[0], bounds[1] = np.inf, -np.inf
+    mass = g = 0.0
+    limited = False
     if lim.velocity_m_s is not None:
-        orders.append(1)
-    if lim.acceleration_m_s2 is not None or vehicle is not None:
-        orders.append(2)
-    if lim.position_min_m is not None or lim.position_max_m is not None:
-        orders.append(0)
-    if not orders:
-        return ()
-    d = _grid_derivatives(times_s, coeffs, t, orders)
-
-    def check(values: np.ndarray, bound: np.ndarray, names: list[str], upper: bool = True) -> None:
-        """values (N, m) against bound (m,): the first violation of each column, in column order."""
-        bad = values > bound + tol if upper else values < bound - tol
-        if not bad.any():  # the usual case: one test for all columns
-            return
-        first = bad.argmax(axis=0)  # first violating point of every column at once
-        cols = np.arange(bad.shape[1])
-        for j in cols[bad[first, cols]].tolist():
-            i = int(first[j])
-            out.append(LimitViolation(float(t[i]), names[j], float(values[i, j]), float(bound[j])))
-
-    axes = "xyz"
-    if lim.velocity_m_s is not None:
-        check(np.abs(d[1]), lim.velocity_m_s, [f"|velocity {a}| m/s" for a in axes])
+        bounds[0, _Q_VEL : _Q_VEL + 3] = lim.velocity_m_s
+        limited = True
     if lim.acceleration_m_s2 is not None:
-        check(np.abs(d[2]), lim.acceleration_m_s2, [f"|acceleration {a}| m/s^2" for a in axes])
-    if lim.position_min_m is not None or lim.position_max_m is not None:
-        p = d[0]
-        for a in range(3):
-            if lim.position_max_m is not None:
-                check(p[:, a : a + 1], lim.position_max_m[a : a + 1], [f"position {axes[a]} m"])
-            if lim.position_min_m is not None:
-                check(p[:, a : a + 1], lim.position_min_m[a : a + 1], [f"position {axes[a]} m"], upper=False)
+        bounds[0, _Q_ACC : _Q_ACC + 3] = lim.acceleration_m_s2
+        limited = True
+    if lim.position_max_m is not None:
+        bounds[0, _Q_POS : _Q_POS + 3] = lim.position_max_m
+        limited = True
+    if lim.position_min_m is not None:
+        bounds[1, _Q_POS : _Q_POS + 3] = lim.position_min_m
+        limited = True
     if vehicle is not None:
-        acc = d[2].copy()
-        acc[:, 2] += vehicle.gravity_m_s2
-        u1 = (vehicle.mass_kg * np.linalg.norm(acc, axis=1))[:, None]
-        check(u1, np.array([vehicle.thrust_max_n]), ["thrust N"])
-        check(u1, np.array([vehicle.thrust_min_n]), ["thrust N"], upper=False)
+        bounds[0, _Q_THRUST], bounds[1, _Q_THRUST] = vehicle.thrust_max_n, vehicle.thrust_min_n
+        mass, g = vehicle.mass_kg, vehicle.gravity_m_s2
+        limited = True
+    if not limited:
+        return ()
+    t = np.linspace(times_s[0], times_s[-1], 10 * n_samples + 1)
+    first, found = np.empty((2, 10), dtype=np.int64), np.empty((2, 10))
+    if not _grid_kernel(_c64(times_s), _c64(coeffs), t, bounds, 1e-6, mass, g, first, found, _NO_VALUES):
+        return ()  # the usual case
+    out = []
+    for j in range(10):
+        for side in (0, 1):  # the upper bound first (position, thrust: max, then min)
+            i = int(first[side, j])
+            if i >= 0:
+                out.append(LimitViolation(float(t[i]), _NAMES[j], float(found[side, j]), float(bounds[side, j])))
     return tuple(out)
+
+
+# --- compiled kernels (numba) -------------------------------------------------------------
+# The refinement and the dense-grid check are loops over a few dozen numbers, where numpy's
+# overhead per call (0.5-1.4 us here) was most of the time. Every kernel gets C-contiguous,
+# writable float64 / int64 arrays (one compiled specialization each) and fills outputs its
+# caller allocated (numba boxes returned arrays slowly).
+
+
+@numba.njit(cache=True, nogil=True)
+def _refine_kernel(L, P, q, w_unc, A, lower, upper, y, max_changes, w_out):  # pragma: no cover (compiled)
+    """The active-set loop of :func:`_refine`: 1 with the certified optimum in ``w_out``, else 0.
+
+    ``L`` is P's lower Cholesky factor (only its lower triangle is read). The active set
+    starts from OSQP's multipliers ``y``: row i is active where ``|y_i| > 1e-6 scale``
+    (``scale = max(1, max |y|)``), on its upper bound if ``y_i > 0``. Each step solves the
+    equality-constrained QP on the active rows (in index order) by :func:`_equality_step`;
+    then, the first of the most wrong-signed multipliers below ``-1e-10 scale`` is dropped,
+    or else, unless every row holds to ``1e-9`` (absolute, or relative to ``max |A w|``), the
+    first most violated row is added on its violated side. Compiled: the steps are small
+    dense solves and scans, each a few numpy/LAPACK calls of mostly per-call overhead.
+    """
+    n = w_unc.shape[0]
+    m = A.shape[0]
+    scale = 1.0
+    if m > 0:
+        ymax, nan = 0.0, False
+        for i in range(m):
+            v = abs(y[i])
+            if v != v:
+                nan = True
+            elif v > ymax:
+                ymax = v
+        if not nan and ymax > 1.0:  # max(1, max |y|); numpy's max of a NaN is NaN, and max(1.0, nan) 1.0
+            scale = ymax
+    side = np.zeros(m, dtype=np.int64)  # 0 inactive, +1 on the upper bound, -1 on the lower
+    for i in range(m):
+        if abs(y[i]) > 1e-6 * scale:
+            side[i] = 1 if y[i] > 0 else -1
+    rows = np.empty(m, dtype=np.int64)
+    lam = np.empty(m)
+    for _ in range(max_changes):
+        k = 0
+        for i in range(m):
+            if side[i] != 0:
+                rows[k] = i
+                k += 1
+        if not _equality_step(L, P, q, w_unc, A, lower, upper, side, rows, k, w_out, lam):
+            return 0
+        # OSQP's convention: a multiplier > 0 presses on the upper bound, < 0 on the lower.
+        if k > 0:
+            worst, j, nan = np.inf, -1, False
+            for r in range(k):
+                v = lam[r] * side[rows[r]]
+                if v != v:
+                    nan = True  # numpy's min would be NaN: no drop
+                    break
+                if v < worst:
+                    worst, j = v, r
+            if not nan and worst < -1e-10 * scale:
+                side[rows[j]] = 0
+                continue
+        if m == 0:
+            return 1
+        # The most violated row (np.argmax semantics: the first NaN, else the first maximum).
+        best, ib, best_over, best_under, nan = -np.inf, 0, 0.0, 0.0, False
+        aw_max, aw_nan = 0.0, False
+        for i in range(m):
+            acc = 0.0
+            for c in range(n):
+                acc += A[i, c] * w_out[c]
+            a = abs(acc)
+            if a != a:
+                aw_nan = True
+            elif a > aw_max:
+                aw_max = a
+            over, under = acc - upper[i], lower[i] - acc
+            v = np.nan if (over != over or under != under) else max(over, under)
+            if nan:
+                continue
+            if v != v:
+                best, ib, best_over, best_under, nan = v, i, over, under, True
+            elif v > best or i == 0:
+                best, ib, best_over, best_under = v, i, over, under
+        # Holds to 1e-9 relative to the largest |A w| (NaN compares false: not certified).
+        if best <= 1e-9 or (not aw_nan and best <= 1e-9 * aw_max):
+            return 1
+        side[ib] = 1 if best_over >= best_under else -1
+    return 0
+
+
+@numba.njit(cache=True, nogil=True)
+def _equality_step(L, P, q, w_unc, A, lower, upper, side, rows, k, w, lam):  # pragma: no cover (compiled)
+    """(w, lam[:k]) of min 1/2 w^T P w + q^T w s.t. A[rows[:k]] w = their active bounds; False if singular.
+
+    Range-space form on P = L L^T: with B = L^-1 As^T (n x k), the multipliers solve
+    ``(B^T B) lam = As w_unc - b`` (k x k, positive definite for independent rows; Cholesky)
+    and ``w = w_unc - L^-T (B lam)``. If that Cholesky meets a pivot that is not positive
+    (dependent active rows: two thrust facets at one sample), the KKT system
+    ``[[P, As^T], [As, 0]] [w; lam] = [-q; b]`` is solved by LU with partial pivoting
+    instead; an exactly zero pivot there is singular (False).
+    """
+    n = w_unc.shape[0]
+    if k == 0:
+        for i in range(n):
+            w[i] = w_unc[i]
+        return True
+    Bt = np.empty((k, n))  # row r: L^-1 a_r (forward substitution)
+    rhs = np.empty(k)
+    for r in range(k):
+        i_r = rows[r]
+        acc_b = 0.0
+        for i in range(n):
+            acc = A[i_r, i]
+            acc_b += acc * w_unc[i]
+            for j in range(i):
+                acc -= L[i, j] * Bt[r, j]
+            Bt[r, i] = acc / L[i, i]
+        rhs[r] = acc_b - (upper[i_r] if side[i_r] > 0 else lower[i_r])
+    S = np.empty((k, k))  # B^T B, lower triangle, factorized in place
+    for r in range(k):
+        for c in range(r + 1):
+            acc = 0.0
+            for j in range(n):
+                acc += Bt[r, j] * Bt[c, j]
+            S[r, c] = acc
+    ok = True
+    for j in range(k):
+        d = S[j, j]
+        for t in range(j):
+            d -= S[j, t] * S[j, t]
+        if not d > 0.0:
+            ok = False
+            break
+        d = np.sqrt(d)
+        S[j, j] = d
+        for i in range(j + 1, k):
+            acc = S[i, j]
+            for t in range(j):
+                acc -= S[i, t] * S[j, t]
+            S[i, j] = acc / d
+    if ok:
+        for i in range(k):  # S y = rhs, then S^T lam = y
+            acc = rhs[i]
+            for t in range(i):
+                acc -= S[i, t] * lam[t]
+            lam[i] = acc / S[i, i]
+        for i in range(k - 1, -1, -1):
+            acc = lam[i]
+            for t in range(i + 1, k):
+                acc -= S[t, i] * lam[t]
+            lam[i] = acc / S[i, i]
+        u = np.zeros(n)  # B lam, then L^T z = u (column-oriented, row access to L)
+        for r in range(k):
+            for j in range(n):
+                u[j] += Bt[r, j] * lam[r]
+        for i in range(n - 1, -1, -1):
+            z = u[i] / L[i, i]
+            u[i] = z
+            for j in range(i):
+                u[j] -= L[i, j] * z
+        for i in range(n):
+            w[i] = w_unc[i] - u[i]
+        return True
+    # Dependent active rows: the (n + k) KKT system by Gaussian elimination, partial pivoting.
+    N = n + k
+    K = np.zeros((N, N))
+    x = np.empty(N)
+    for i in range(n):
+        for j in range(n):
+            K[i, j] = P[i, j]
+        x[i] = -q[i]
+    for r in range(k):
+        i_r = rows[r]
+        for j in range(n):
+            K[j, n + r] = A[i_r, j]
+            K[n + r, j] = A[i_r, j]
+        x[n + r] = upper[i_r] if side[i_r] > 0 else lower[i_r]
+    for c in range(N):
+        p, big = c, abs(K[c, c])
+        for i in range(c + 1, N):
+            if abs(K[i, c]) > big:
+                p, big = i, abs(K[i, c])
+        if K[p, c] == 0.0:
+            return False
+        if p != c:
+            for j in range(c, N):
+                K[c, j], K[p, j] = K[p, j], K[c, j]
+            x[c], x[p] = x[p], x[c]
+        piv = K[c, c]
+        for i in range(c + 1, N):
+            f = K[i, c] / piv
+            if f != 0.0:
+                for j in range(c + 1, N):
+                    K[i, j] -= f * K[c, j]
+                x[i] -= f * x[c]
+    for i in range(N - 1, -1, -1):
+        acc = x[i]
+        for j in range(i + 1, N):
+            acc -= K[i, j] * x[j]
+        x[i] = acc / K[i, i]
+    for i in range(n):
+        w[i] = x[i]
+    for r in range(k):
+        lam[r] = x[n + r]
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def _grid_kernel(breaks, coeffs, t, bounds, tol, mass, g, first, found, values):  # pragma: no cover (compiled)
+    """The dense-grid check in one pass: evaluate and find the first violation of every bound.
+
+    At the sorted times ``t`` (in ``[breaks[0], breaks[-1]]``; segment i on
+    ``[t_i, t_i+1)``, the last one closed) the quantities of column j of ``bounds``
+    (2, 10) = [upper; lower] are |r'_a| (j = a), |r''_a| (3 + a), r_a (6 + a) and
+    ``u1 = mass |r'' + g a3|`` (9), from the monomial coefficients ``coeffs`` (n, d + 1, 3)
+    by Horner's rule. ``first[s, j]`` gets the first point beyond bound ``bounds[s, j]``
+    by more than ``tol`` (-1: none) and ``found[s, j]`` the quantity there; returns how many
+    bounds are exceeded. Only the orders some finite bound needs are evaluated, unless
+    ``values`` (N, 9) is given: then every r^(k)_a (k <= 2) goes to its column 3 k + a.
+    Compiled: numpy took one call per segment and order and a pass per bound (250 us).
+    """
+    n, d1 = coeffs.shape[0], coeffs.shape[1]
+    for s in range(2):
+        for j in range(10):
+            first[s, j] = -1
+            found[s, j] = 0.0
+    every = values.shape[0] > 0
+    need = np.zeros(3, dtype=np.bool_)
+    for j in range(10):
+        lim = bounds[0, j] < np.inf or bounds[1, j] > -np.inf
+        if lim or every:
+            if j < 3:
+                need[1] = True
+            elif j < 6 or j == 9:
+                need[2] = True
+            else:
+                need[0] = True
+    upper = np.empty(10)
+    lower = np.empty(10)
+    for j in range(10):
+        upper[j] = bounds[0, j] + tol
+        lower[j] = bounds[1, j] - tol
+    D = np.zeros((3, d1, 3))  # the segment's coefficients of tau^j in r^(k), real time
+    d = np.zeros(9)  # r^(k)_a at the point, column 3 k + a
+    q = np.zeros(10)
+    seg, T = -1, 1.0
+    n_found = 0
+    for p in range(t.shape[0]):
+        x = t[p]
+        i = max(seg, 0)
+        while i < n - 1 and x >= breaks[i + 1]:
+            i += 1
+        if i != seg:
+            seg = i
+            T = breaks[i + 1] - breaks[i]
+            for k in range(3):
+                if need[k]:
+                    scale = T ** -float(k)
+                    for j in range(d1 - k):
+                        f = 1.0
+                        for m in range(j + 1, j + k + 1):
+                            f *= m  # (j + k)! / j!
+                        for a in range(3):
+                            D[k, j, a] = coeffs[i, j + k, a] * f * scale
+        tau = (x - breaks[seg]) / T
+        for k in range(3):
+            if need[k]:
+                for a in range(3):
+                    acc = D[k, d1 - 1 - k, a]
+                    for j in range(d1 - 2 - k, -1, -1):
+                        acc = acc * tau + D[k, j, a]
+                    d[3 * k + a] = acc
+        if every:
+            for c in range(9):
+                values[p, c] = d[c]
+        for a in range(3):
+            q[_Q_VEL + a] = abs(d[3 + a])
+            q[_Q_ACC + a] = abs(d[6 + a])
+            q[_Q_POS + a] = d[a]
+        if need[2]:
+            az = d[8] + g
+            q[_Q_THRUST] = mass * np.sqrt(d[6] * d[6] + d[7] * d[7] + az * az)
+        for j in range(10):
+            v = q[j]
+            if v > upper[j] and first[0, j] < 0:
+                first[0, j] = p
+                found[0, j] = v
+                n_found += 1
+            if v < lower[j] and first[1, j] < 0:
+                first[1, j] = p
+                found[1, j] = v
+                n_found += 1
+    return n_found
