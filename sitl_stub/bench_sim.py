@@ -324,6 +324,16 @@ TARGET_PHYSICS_RTF = 30.0
 TARGET_LOCKSTEP_RTF = 10.0
 
 
+def _cpu_ticks() -> tuple[int, int] | None:
+    """(steal, total) clock ticks of all CPUs since boot (``/proc/stat``), ``None`` off Linux. Steal is
+    time the hypervisor ran something else while this machine wanted the CPU."""
+    try:
+        fields = [int(x) for x in Path("/proc/stat").read_text().splitlines()[0].split()[1:]]
+        return fields[7], sum(fields[:8])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def _median(values: list[float | None]) -> float | None:
     values = [v for v in values if v is not None]
     return statistics.median(values) if values else None
@@ -416,7 +426,8 @@ def _docs_body(result: dict) -> str:
 (`sitl_stub/bench_physics.py`: the Hummingbird near 1.5 m, rotor commands changing every step) and the
 lockstep loop (`python -m sitl_stub --lockstep` in a subprocess, answered by a trivial hover client in
 the benchmark's process: level attitude, hover thrust plus a PD on altitude, one SET_ATTITUDE_TARGET
-per mocap pose over Zenoh, answered in the Zenoh callback with a frame packed from pymavlink's layout). Real-time factor = simulated s per s; wall clock, and process CPU time
+per mocap pose over Zenoh, sent from the Zenoh callback as a frame packed with pymavlink's layout).
+Real-time factor = simulated s per s; wall clock, and process CPU time
 (the physics: this process; the lockstep loop: the stub process, all its threads). Medians of
 {result['runs']} runs of {result['seconds_sim']:g} simulated s.
 
@@ -428,8 +439,9 @@ missed deadlines: {lk['missed_deadlines']}.
 
 Machine: {m['cpu']}, {m['cores']} cores (not pinned: the stub and the client need a core each),
 {m['os']}, Python {m['python']}, numpy {m['numpy']}; {m['date']}; 1-minute load average
-{result['load_average_1min']} when the run started and {result['load_average_1min_end']} at its end
-(other work on the machine inflates every row, the wall-clock ones most)."""
+{result['load_average_1min']} when the run started and {result['load_average_1min_end']} at its end, and
+{_fmt(result.get('steal_percent'))} % of the CPU time stolen by the hypervisor during the runs
+(other work on the machine or its host inflates every row, the wall-clock ones most)."""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -449,7 +461,14 @@ def main(argv: list[str] | None = None) -> int:
     from offboard.bench.harness import machine, update_docs_section  # noqa: PLC0415
 
     load_before = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    ticks_before = _cpu_ticks()
     result = bench(a.seconds, a.runs, a.transport)
+    ticks_after = _cpu_ticks()
+    result["steal_percent"] = None
+    if ticks_before and ticks_after and ticks_after[1] > ticks_before[1]:
+        result["steal_percent"] = round(
+            100.0 * (ticks_after[0] - ticks_before[0]) / (ticks_after[1] - ticks_before[1]), 1
+        )
     result["load_average_1min"] = round(load_before, 2)
     result["load_average_1min_end"] = round(os.getloadavg()[0], 2) if hasattr(os, "getloadavg") else float("nan")
     result["machine"] = machine()
@@ -459,7 +478,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(result, indent=2))
     else:
         print(_table(result))
-        print(f"\nload average {result['load_average_1min']} -> {result['load_average_1min_end']}; "
+        print(f"\nload average {result['load_average_1min']} -> {result['load_average_1min_end']}, "
+              f"steal {_fmt(result['steal_percent'])} %; "
               + ", ".join(f"{k} {v}" for k, v in result["machine"].items()))  # fmt: skip
         if "docs" in result:
             print(f"wrote the Simulator section of {result['docs']}")
