@@ -68,7 +68,7 @@ from offboard.config import ConfigError, VehicleParams, load_vehicle
 from offboard.planner.euler_lagrange import _POW2, HermiteStructure, hermite_cost_matrix, hermite_matrix_inverse
 from offboard.planner.polynomial import basis_row, cost_matrix, derivative_factors
 from offboard.planner.qp import QPError, null_space_form, solve_equality_qp
-from offboard.planner.spec import InfeasibleError, PlanError, PlanningProblem
+from offboard.planner.spec import InfeasibleError, Limits, PlanError, PlanningProblem
 from offboard.planner.trajectory import Trajectory
 
 __all__ = ["solve_osqp", "LimitViolation", "THRUST_FACET_NORMALS", "THRUST_FACET_COS", "vehicle_of"]
@@ -131,20 +131,25 @@ class _Reduced:
 
     Cost ``1/2 w^T P w + q_a^T w`` for axis a; the k-th derivative (m/s^k) at the
     sample points is ``rows[k] @ w + offsets[k][:, a]`` (``rows[k]`` dense,
-    (n_segments * samples, nz)); ``coefficients(W)`` turns the (nz, 3) unknowns into
-    the trajectory's (n, degree + 1, 3) coefficients and ``cost(W, coefficients)``
-    gives eq. (29) summed over the axes, computed in well-conditioned terms (at high
-    order the monomial form of the cost loses digits). ``structure`` holds the index
-    arrays and the OSQP solver shared by every problem of the same structure.
+    (n_segments * samples, nz)); ``finish(W)`` turns the (nz, 3) unknowns into the
+    trajectory's (n, degree + 1, 3) coefficients and eq. (29) summed over the axes,
+    computed in well-conditioned terms (at high order the monomial form of the cost
+    loses digits). ``structure`` holds the index arrays and the OSQP solver shared by
+    every problem of the same structure. ``per_axis``, if given (order 7), is what the
+    per-axis solve needs, built with the rest in one compiled pass: (L, w0, A, lower,
+    upper, status) with L P's lower Cholesky factor, w0 (3, nz) the unconstrained optimum
+    of every axis, A, lower and upper those of :func:`_axis_rows` and :func:`_axis_bounds`
+    on the structure's rows, and status bit 1 if P is not positive definite, bit 2 if a
+    constant row is out of its bounds.
     """
 
     P: np.ndarray
     q: np.ndarray
     rows: dict[int, np.ndarray]
     offsets: dict[int, np.ndarray]
-    coefficients: Callable[[np.ndarray], np.ndarray]
-    cost: Callable[[np.ndarray, np.ndarray], float]
+    finish: Callable[[np.ndarray], tuple[np.ndarray, float]]
     structure: "_Structure"
+    per_axis: tuple | None = None
 
     @property
     def n(self) -> int:
@@ -215,6 +220,11 @@ class _HermiteIndex:
         self.src = np.flatnonzero(is_free)
         self.dst = row_ids[is_free] * st.n_free + free_cols[is_free]
         self.sample_rows = {k: _hermite_sample_rows(k, n_samples) for k in orders}
+        # For the compiled build (:func:`_hermite_kernel`): the orders' sample rows stacked in
+        # slots (sorted orders), and each slot's order.
+        self.orders = tuple(sorted(orders))
+        self.sample_stack = np.stack([self.sample_rows[k] for k in self.orders]) if orders else np.zeros((0, n_samples, 8))
+        self.slot_order = np.array(self.orders, dtype=np.int64)
         row_mask = np.zeros((n * n_samples, st.n_free), dtype=bool)
         row_mask.ravel()[self.dst] = True
         self.row_mask = row_mask
@@ -257,11 +267,15 @@ def _hermite_sample_rows(k: int, n_samples: int) -> np.ndarray:
     return np.array([basis_row(7, k, t) for t in taus]) @ hermite_matrix_inverse(4)
 
 
-def _hermite_reduced(problem: PlanningProblem, n_samples: int, orders: set[int]) -> _Reduced:
-    """Order 7: the unknowns are the free node derivatives of the closed form."""
+def _hermite_reduced(problem: PlanningProblem, n_samples: int, orders: set[int], lt: np.ndarray | None = None) -> _Reduced:
+    """Order 7: the unknowns are the free node derivatives of the closed form.
+
+    ``lt`` is :func:`_limit_table` of the problem's limits (built here if not given).
+    """
     mask = problem.pin_mask(4)
     lim = problem.limits
-    key = ("hermite", mask.shape, mask.tobytes(), n_samples, tuple(sorted(orders)), tuple(_per_axis_orders(lim)))
+    per_axis_orders = tuple(_per_axis_orders(lim))
+    key = ("hermite", mask.shape, mask.tobytes(), n_samples, tuple(sorted(orders)), per_axis_orders)
 
     def build() -> _Structure:
         h = _HermiteIndex(mask, n_samples, tuple(sorted(orders)))
@@ -272,46 +286,38 @@ def _hermite_reduced(problem: PlanningProblem, n_samples: int, orders: set[int])
         repeat[1:, 0] = True
         repeat = repeat.ravel()
         const = ~h.row_mask.any(axis=1)
-        return _Structure(h.st.n_free, h.p_mask, h.row_mask, len(_per_axis_orders(lim)), hermite=h,
-                          keep=np.flatnonzero(~repeat & ~const), const=np.flatnonzero(~repeat & const))
+        st = _Structure(h.st.n_free, h.p_mask, h.row_mask, len(per_axis_orders), hermite=h,
+                        keep=np.flatnonzero(~repeat & ~const), const=np.flatnonzero(~repeat & const))
+        h.axis_slots = np.array([h.orders.index(k) for k in per_axis_orders], dtype=np.int64)
+        return st
 
     structure = _structure(key, build)
     h = structure.hermite
     st = h.st
     T = problem.durations_s
-    n = T.shape[0]
-    sw = T[:, None] ** st.exponent_sw
-    M = (hermite_cost_matrix(4) * (sw[:, :, None] * sw[:, None, :])).ravel()
-    K_ff = np.bincount(st.idx_ff, M[st.sel_ff], st.size_ff).reshape(st.n_free, st.n_free)
-    K_fp = np.bincount(st.idx_fp, M[st.sel_fp], st.size_fp).reshape(st.n_free, st.n_fixed)
-    x = problem.pin_values(4).reshape(-1, 3)
-    pinned_only = np.zeros_like(x)
-    pinned_only[st.fixed] = x[st.fixed]
-    s = T[:, None] ** _POW2[4]
-    E = pinned_only[st.endpoints]  # (n, 8, 3) pinned endpoint derivatives of every segment, real units
-    rows, offsets = {}, {}
-    for k in orders:
-        # Coefficient of each segment endpoint derivative (real units) in the k-th derivative.
-        R = h.sample_rows[k][None, :, :] * (s * T[:, None] ** -float(k))[:, None, :]
-        dense = np.zeros((n * n_samples, st.n_free))
-        dense.ravel()[h.dst] = R.ravel()[h.src]  # scatter the free columns: no scipy constructor
-        rows[k] = dense
-        offsets[k] = np.matmul(R, E).reshape(n * n_samples, 3)
+    n, nz = T.shape[0], st.n_free
+    if lt is None:
+        lt = _limit_table(lim)
+    n_rows, m = n * n_samples, h.axis_slots.size * structure.keep.size
+    P, qT, L, w0 = np.empty((nz, nz)), np.empty((3, nz)), np.empty((nz, nz)), np.empty((3, nz))
+    rows_all, offsets_all = np.empty((len(h.orders), n_rows, nz)), np.empty((len(h.orders), n_rows, 3))
+    A, lower, upper = np.empty((m, nz)), np.empty((3, m)), np.empty((3, m))
+    pins = problem.position_pins
+    status = _hermite_kernel(_c64(T), pins, st.in_free, st.kernel_matrices, h.sample_stack, h.slot_order, h.axis_slots,
+                             structure.keep, structure.const, lt, _OSQP_INFTY, P, qT, rows_all, offsets_all, L, w0,
+                             A, lower, upper)
+    rows = {k: rows_all[i] for i, k in enumerate(h.orders)}
+    offsets = {k: offsets_all[i] for i, k in enumerate(h.orders)}
 
-    def coefficients(W: np.ndarray) -> np.ndarray:
-        full = pinned_only.copy()
-        full[st.free] = W
-        return hermite_matrix_inverse(4) @ (full[st.endpoints] * s[:, :, None])
+    def finish(W: np.ndarray) -> tuple[np.ndarray, float]:
+        coeffs = np.empty((n, 8, 3))
+        cost = _hermite_finish(_c64(T), pins, st.in_free, st.kernel_matrices, _Q_HI, _c64(W), coeffs)
+        return coeffs, cost
 
-    def cost(W: np.ndarray, coeffs: np.ndarray) -> float:
-        # segment_costs' formula on the coefficients just built: tau^4 and up only.
-        c_hi = coeffs[:, 4:, :]
-        return float(np.einsum("nim,nim->n", c_hi, _Q_HI @ c_hi) @ T ** -7.0)
-
-    return _Reduced(2.0 * K_ff, 2.0 * (K_fp @ x[st.fixed]), rows, offsets, coefficients, cost, structure)
+    return _Reduced(P, qT.T, rows, offsets, finish, structure, (L, w0, A, lower, upper, status))
 
 
-_Q_HI = cost_matrix(7, 4)[4:, 4:]
+_Q_HI = np.array(cost_matrix(7, 4)[4:, 4:], order="C")  # C-contiguous, writable: a kernel argument
 
 
 def _legendre_reduced(problem: PlanningProblem, n_samples: int, orders: set[int]) -> _Reduced:
@@ -350,18 +356,19 @@ def _legendre_reduced(problem: PlanningProblem, n_samples: int, orders: set[int]
         offsets[k] = D @ x_p
     q = 2.0 * (Z.T @ (pos_qp.weights[:, None] * x_p))
 
-    def cost(W: np.ndarray, coeffs: np.ndarray) -> float:
+    def finish(W: np.ndarray) -> tuple[np.ndarray, float]:
         x = x_p + Z @ W
-        return float(np.einsum("im,i,im->", x, pos_qp.weights, x))
+        return pos_qp.to_coefficients(x), float(np.einsum("im,i,im->", x, pos_qp.weights, x))
 
-    return _Reduced(2.0 * Hr, q, rows, offsets, lambda W: pos_qp.to_coefficients(x_p + Z @ W), cost, structure)
+    return _Reduced(2.0 * Hr, q, rows, offsets, finish, structure)
 
 
 def solve_osqp(problem: PlanningProblem) -> Trajectory:
     """Solve the problem with its inequality limits; see the module docstring."""
     lim = problem.limits
     vehicle = vehicle_of(problem) if lim.thrust else None
-    _check_pins_against_limits(problem, vehicle)
+    lt = _limit_table(lim)
+    _check_pins_against_limits(problem, vehicle, lt)
     ns = lim.samples_per_segment
     orders = set()
     if lim.velocity_m_s is not None:
@@ -370,7 +377,10 @@ def solve_osqp(problem: PlanningProblem) -> Trajectory:
         orders.add(2)
     if lim.position_min_m is not None or lim.position_max_m is not None:
         orders.add(0)
-    red = (_hermite_reduced if problem.order == 7 else _legendre_reduced)(problem, ns, orders)
+    if problem.order == 7:
+        red = _hermite_reduced(problem, ns, orders, lt)
+    else:
+        red = _legendre_reduced(problem, ns, orders)
 
     if red.n == 0:
         # The pins leave no freedom: the only candidate (w empty, so every constrained
@@ -390,10 +400,10 @@ def solve_osqp(problem: PlanningProblem) -> Trajectory:
     else:
         W, iterations = _solve_coupled(red, lim, vehicle, problem)
 
-    coeffs = red.coefficients(W)
+    coeffs, cost = red.finish(W)
     yaw = _yaw(problem)
-    traj = Trajectory(problem.times_s, coeffs, yaw, cost=red.cost(W, coeffs), method="osqp")
-    traj.limit_violations = _dense_check(problem.times_s, coeffs, problem, vehicle, problem.durations_s.shape[0] * ns)
+    traj = Trajectory(problem.times_s, coeffs, yaw, cost=cost, method="osqp")
+    traj.limit_violations = _dense_check(problem.times_s, coeffs, problem, vehicle, problem.durations_s.shape[0] * ns, lt)
     traj.osqp_iterations = iterations
     return traj
 
@@ -562,23 +572,30 @@ def _run(solver: _Solver, problem: PlanningProblem, P, L, q, A, lower, upper, w0
 
 def _solve_per_axis(red: _Reduced, lim, problem: PlanningProblem) -> tuple[np.ndarray, int]:
     """Independent axes: one OSQP solver (cached per structure), three solves with new q and bounds."""
-    chol, W0, info = dposv(red.P, -red.q)
-    if info != 0:
-        raise PlanError("waypoints: the cost is not positive definite: too few boundary conditions")
-    W = np.empty_like(W0)
-    iterations = 0
     st = red.structure
-    if st.const.size:
-        c_lower, c_upper = _axis_bounds(red, lim, st.const)
-        if np.any(c_lower > 1e-9) or np.any(c_upper < -1e-9):
+    if red.per_axis is not None:  # order 7: built with the reduced problem
+        L, w0, A, lower, upper, status = red.per_axis
+        if status & 1:
+            raise PlanError("waypoints: the cost is not positive definite: too few boundary conditions")
+        if status & 2:
             raise _infeasible(problem)  # a constant row (no free unknown) out of its bounds
-    A = _axis_rows(red, lim, st.keep)
-    lower, upper = _axis_bounds(red, lim, st.keep)
+    else:
+        chol, W0, info = dposv(red.P, -red.q)
+        if info != 0:
+            raise PlanError("waypoints: the cost is not positive definite: too few boundary conditions")
+        L, w0 = chol.T, np.ascontiguousarray(W0.T)  # C-ordered lower factor; (3, nz), a row per axis
+        if st.const.size:
+            c_lower, c_upper = _axis_bounds(red, lim, st.const)
+            if np.any(c_lower > 1e-9) or np.any(c_upper < -1e-9):
+                raise _infeasible(problem)  # a constant row (no free unknown) out of its bounds
+        A = _axis_rows(red, lim, st.keep)
+        lower, upper = _axis_bounds(red, lim, st.keep)
+    W = np.empty((red.n, 3))
+    iterations = 0
     if A.shape != st.a.shape:
         # Not the structure's size (a null space of unexpected rank): a one-off solver.
         st = _Structure(red.n, np.ones((red.n, red.n), bool), np.ones((A.shape[0], red.n), bool), 1)
     q = np.ascontiguousarray(red.q.T)  # (3, nz), one contiguous row per axis for OSQP's update
-    w0 = np.ascontiguousarray(W0.T)
     with st.lock:
         solver = st.solver
         fresh = solver is None
@@ -597,7 +614,7 @@ def _solve_per_axis(red: _Reduced, lim, problem: PlanningProblem) -> tuple[np.nd
             for a in range(3):
                 if a or not fresh:
                     solver.update_vectors(q[a], lower[a], upper[a])
-                W[:, a], it = _run(solver, problem, red.P, chol.T, q[a], A, lower[a], upper[a], w0[a])
+                W[:, a], it = _run(solver, problem, red.P, L, q[a], A, lower[a], upper[a], w0[a])
                 iterations += it
         except BaseException:
             st.solver = None  # a solver left mid-way by an error is not reused
@@ -691,10 +708,29 @@ def _describe_limits(problem: PlanningProblem) -> str:
     return ", ".join(parts)
 
 
-def _check_pins_against_limits(problem: PlanningProblem, vehicle) -> None:
-    """A pinned value outside its own bound makes the problem infeasible: say which."""
+def _limit_table(lim) -> np.ndarray:
+    """(2, 3, 3) [lower, upper] bound of derivative k (0 position, 1 velocity, 2 acceleration)
+    of every axis, +-inf where there is none (velocity and acceleration: -+ their bound)."""
+    lt = np.empty((2, 3, 3))
+    lt[0], lt[1] = -np.inf, np.inf
+    if lim.position_min_m is not None:
+        lt[0, 0] = lim.position_min_m
+    if lim.position_max_m is not None:
+        lt[1, 0] = lim.position_max_m
+    for k, bound in ((1, lim.velocity_m_s), (2, lim.acceleration_m_s2)):
+        if bound is not None:
+            lt[1, k] = bound
+            np.negative(bound, out=lt[0, k])
+    return lt
+
+
+def _check_pins_against_limits(problem: PlanningProblem, vehicle, lt: np.ndarray | None = None) -> None:
+    """A pinned value outside its own bound makes the problem infeasible: say which.
+
+    ``lt``: :func:`_limit_table` of the problem's limits (built here if not given).
+    """
     lim = problem.limits
-    if not _any_pin_beyond_limits(problem, vehicle):
+    if not _any_pin_beyond_limits(problem, vehicle, lt):
         return
     for i, v in enumerate(problem.vertices):
         checks = [
@@ -723,24 +759,15 @@ def _check_pins_against_limits(problem: PlanningProblem, vehicle) -> None:
                 )
 
 
-def _any_pin_beyond_limits(problem: PlanningProblem, vehicle) -> bool:
-    """Vectorized test of :func:`_check_pins_against_limits`' conditions (which then names the first)."""
-    lim = problem.limits
-    mask, values = problem.pin_mask(3), problem.pin_values(3)
-    bad = False
-    for k, bound in ((1, lim.velocity_m_s), (2, lim.acceleration_m_s2)):
-        if bound is not None:
-            bad |= bool(np.any(mask[:, k, None] & (np.abs(values[:, k]) > bound + 1e-12)))
-    p = values[:, 0]
-    if lim.position_min_m is not None:
-        bad |= bool(np.any(mask[:, 0, None] & (p < lim.position_min_m)))
-    if lim.position_max_m is not None:
-        bad |= bool(np.any(mask[:, 0, None] & (p > lim.position_max_m)))
-    if vehicle is not None and mask[:, 2].any():
-        t = values[mask[:, 2], 2] + np.array([0.0, 0.0, vehicle.gravity_m_s2])
-        u1 = vehicle.mass_kg * np.linalg.norm(t, axis=1)
-        bad |= bool(np.any((u1 < vehicle.thrust_min_n) | (u1 > vehicle.thrust_max_n)))
-    return bad
+def _any_pin_beyond_limits(problem: PlanningProblem, vehicle, lt: np.ndarray | None = None) -> bool:
+    """The test of :func:`_check_pins_against_limits`' conditions (which then names the first),
+    compiled (:func:`_pins_kernel`)."""
+    if lt is None:
+        lt = _limit_table(problem.limits)
+    if vehicle is None:
+        return bool(_pins_kernel(problem.pin_mask(5), problem.position_pins, lt, 0.0, 0.0, -np.inf, np.inf))
+    return bool(_pins_kernel(problem.pin_mask(5), problem.position_pins, lt, vehicle.mass_kg, vehicle.gravity_m_s2,
+                             vehicle.thrust_min_n, vehicle.thrust_max_n))
 
 
 def _grid_derivatives(times_s: np.ndarray, coeffs: np.ndarray, t: np.ndarray, orders) -> dict[int, np.ndarray]:
@@ -751,19 +778,18 @@ def _grid_derivatives(times_s: np.ndarray, coeffs: np.ndarray, t: np.ndarray, or
     [t_i, t_i+1), the last one closed, tau = (t - t_i) / T_i).
     """
     t = _c64(t)
-    bounds = np.empty((2, 10))
-    bounds[0], bounds[1] = np.inf, -np.inf
     values = np.empty((t.size, 9))
-    _grid_kernel(_c64(times_s), _c64(coeffs), t, bounds, 0.0, 0.0, 0.0,
-                 np.empty((2, 10), dtype=np.int64), np.empty((2, 10)), values)
+    lt = _limit_table(Limits())
+    _grid_kernel(_c64(times_s), _c64(coeffs), t, t.size, lt, -np.inf, np.inf, 0.0, 0.0, 0.0,
+                 np.empty((2, 10), dtype=np.int64), np.empty((2, 10, 2)), values)
     return {k: values[:, 3 * k : 3 * k + 3] for k in orders}
 
 
-# Quantities of the dense check (columns of :func:`_grid_kernel`'s bounds): |r'_a|, |r''_a|, r_a, u1.
-_Q_VEL, _Q_ACC, _Q_POS, _Q_THRUST = 0, 3, 6, 9
+# Quantities of the dense check (:func:`_grid_kernel`): |r'_a|, |r''_a|, r_a, u1.
 _NAMES = tuple([f"|velocity {a}| m/s" for a in "xyz"] + [f"|acceleration {a}| m/s^2" for a in "xyz"]
                + [f"position {a} m" for a in "xyz"] + ["thrust N"])
 _NO_VALUES = np.empty((0, 9))
+_NO_TIMES = np.empty(0)
 
 
 def _c64(a: np.ndarray) -> np.ndarray:
@@ -774,48 +800,41 @@ def _c64(a: np.ndarray) -> np.ndarray:
     return np.array(a, dtype=np.float64, order="C")
 
 
-def _dense_check(times_s: np.ndarray, coeffs: np.ndarray, problem: PlanningProblem, vehicle, n_samples: int) -> tuple[LimitViolation, ...]:
+def _dense_check(times_s: np.ndarray, coeffs: np.ndarray, problem: PlanningProblem, vehicle, n_samples: int,
+                 lt: np.ndarray | None = None) -> tuple[LimitViolation, ...]:
     """Check every limit on a grid 10x denser than the sample points; first violation of each.
 
-    Reported in the order velocity x, y, z; acceleration x, y, z; position x (max, then
-    min), y, z; thrust (max, then min), each at the first grid point beyond its bound by
-    more than 1e-6. Evaluation and search are one compiled pass (:func:`_grid_kernel`).
+    The grid is ``np.linspace(times_s[0], times_s[-1], 10 n_samples + 1)``. Reported in the
+    order velocity x, y, z; acceleration x, y, z; position x (max, then min), y, z; thrust
+    (max, then min), each at the first grid point beyond its bound by more than 1e-6.
+    Evaluation and search are one compiled pass (:func:`_grid_kernel`). ``lt``:
+    :func:`_limit_table` of the problem's limits (built here if not given).
     """
     lim = problem.limits
-    bounds = np.empty((2, 10))  # [upper, lower] bound of every quantity; +-inf where there is none
-    bounds[0], bounds[1] = np.inf, -np.inf
-    mass = g = 0.0
-    limited = False
-    if lim.velocity_m_s is not None:
-        bounds[0, _Q_VEL : _Q_VEL + 3] = lim.velocity_m_s
-        limited = True
-    if lim.acceleration_m_s2 is not None:
-        bounds[0, _Q_ACC : _Q_ACC + 3] = lim.acceleration_m_s2
-        limited = True
-    if lim.position_max_m is not None:
-        bounds[0, _Q_POS : _Q_POS + 3] = lim.position_max_m
-        limited = True
-    if lim.position_min_m is not None:
-        bounds[1, _Q_POS : _Q_POS + 3] = lim.position_min_m
-        limited = True
-    if vehicle is not None:
-        bounds[0, _Q_THRUST], bounds[1, _Q_THRUST] = vehicle.thrust_max_n, vehicle.thrust_min_n
-        mass, g = vehicle.mass_kg, vehicle.gravity_m_s2
-        limited = True
-    if not limited:
+    if (vehicle is None and lim.velocity_m_s is None and lim.acceleration_m_s2 is None
+            and lim.position_min_m is None and lim.position_max_m is None):
         return ()
-    t = np.linspace(times_s[0], times_s[-1], 10 * n_samples + 1)
-    first, found = np.empty((2, 10), dtype=np.int64), np.empty((2, 10))
-    if not _grid_kernel(_c64(times_s), _c64(coeffs), t, bounds, 1e-6, mass, g, first, found, _NO_VALUES):
+    if lt is None:
+        lt = _limit_table(lim)
+    if vehicle is None:
+        mass = g = 0.0
+        u_min, u_max = -np.inf, np.inf
+    else:
+        mass, g, u_min, u_max = vehicle.mass_kg, vehicle.gravity_m_s2, vehicle.thrust_min_n, vehicle.thrust_max_n
+    first, found = np.empty((2, 10), dtype=np.int64), np.empty((2, 10, 2))
+    if not _grid_kernel(_c64(times_s), _c64(coeffs), _NO_TIMES, 10 * n_samples + 1, lt, u_min, u_max, mass, g, 1e-6,
+                        first, found, _NO_VALUES):
         return ()  # the usual case
     out = []
     for j in range(10):
-        for side in (0, 1):  # the upper bound first (position, thrust: max, then min)
-            i = int(first[side, j])
-            if i >= 0:
-                out.append(LimitViolation(float(t[i]), _NAMES[j], float(found[side, j]), float(bounds[side, j])))
+        for side in (1, 0):  # the upper bound first (position, thrust: max, then min)
+            if first[side, j] >= 0:
+                if j == 9:
+                    bound = u_max if side else u_min
+                else:  # |velocity|, |acceleration|: upper bounds only; position: either
+                    bound = lt[side, (1, 2, 0)[j // 3], j % 3]
+                out.append(LimitViolation(float(found[side, j, 1]), _NAMES[j], float(found[side, j, 0]), float(bound)))
     return tuple(out)
-
 
 # --- compiled kernels (numba) -------------------------------------------------------------
 # The refinement and the dense-grid check are loops over a few dozen numbers, where numpy's
@@ -1024,88 +1043,305 @@ def _equality_step(L, P, q, w_unc, A, lower, upper, side, rows, k, w, lam):  # p
 
 
 @numba.njit(cache=True, nogil=True)
-def _grid_kernel(breaks, coeffs, t, bounds, tol, mass, g, first, found, values):  # pragma: no cover (compiled)
+def _grid_kernel(breaks, coeffs, t_in, n_grid, lt, u_min, u_max, mass, g, tol, first, found, values):  # pragma: no cover (compiled)
     """The dense-grid check in one pass: evaluate and find the first violation of every bound.
 
-    At the sorted times ``t`` (in ``[breaks[0], breaks[-1]]``; segment i on
-    ``[t_i, t_i+1)``, the last one closed) the quantities of column j of ``bounds``
-    (2, 10) = [upper; lower] are |r'_a| (j = a), |r''_a| (3 + a), r_a (6 + a) and
-    ``u1 = mass |r'' + g a3|`` (9), from the monomial coefficients ``coeffs`` (n, d + 1, 3)
-    by Horner's rule. ``first[s, j]`` gets the first point beyond bound ``bounds[s, j]``
-    by more than ``tol`` (-1: none) and ``found[s, j]`` the quantity there; returns how many
-    bounds are exceeded. Only the orders some finite bound needs are evaluated, unless
-    ``values`` (N, 9) is given: then every r^(k)_a (k <= 2) goes to its column 3 k + a.
-    Compiled: numpy took one call per segment and order and a pass per bound (250 us).
+    The points are ``t_in`` if it is not empty, else numpy's ``linspace(breaks[0],
+    breaks[-1], n_grid)`` (the same numbers: ``i * step + start``, the last one the end);
+    segment i holds ``[t_i, t_i+1)``, the last one closed. Quantity j is |r'_a| (j = a),
+    |r''_a| (3 + a), r_a (6 + a) or ``u1 = mass |r'' + g a3|`` (9), from the monomial
+    coefficients ``coeffs`` (n, d + 1, 3) by Horner's rule; its bounds are ``lt`` (2, 3, 3)
+    of :func:`_limit_table` (|r'_a|, |r''_a|: the upper ones) and [u_min, u_max].
+    ``first[s, j]`` gets the first point beyond bound s (0 lower, 1 upper) of quantity j
+    by more than ``tol`` (-1: none), ``found[s, j]`` the quantity and the time there;
+    returns how many bounds are exceeded. Only the orders some finite bound needs are
+    evaluated, unless ``values`` (N, 9) is given: then every r^(k)_a (k <= 2) goes to its
+    column 3 k + a. Compiled: numpy took a call per segment and order and a pass per bound.
     """
     n, d1 = coeffs.shape[0], coeffs.shape[1]
+    # The finite bounds, as checks (quantity, side, bound +- tol), in the order of the quantities.
+    check_q = np.empty(20, dtype=np.int64)
+    check_s = np.empty(20, dtype=np.int64)
+    check_b = np.empty(20)
+    n_checks = 0
+    for j in range(10):
+        if j == 9:
+            lo_b, hi_b = u_min, u_max
+        elif j < 6:
+            lo_b, hi_b = -np.inf, lt[1, 1 + j // 3, j % 3]
+        else:
+            lo_b, hi_b = lt[0, 0, j - 6], lt[1, 0, j - 6]
+        if hi_b < np.inf:
+            check_q[n_checks], check_s[n_checks], check_b[n_checks] = j, 1, hi_b + tol
+            n_checks += 1
+        if lo_b > -np.inf:
+            check_q[n_checks], check_s[n_checks], check_b[n_checks] = j, 0, lo_b - tol
+            n_checks += 1
+    every = values.shape[0] > 0
+    need = np.zeros(3, dtype=np.bool_)
+    thrust = False
+    for c in range(n_checks):
+        j = check_q[c]
+        need[1 if j < 3 else (0 if 6 <= j < 9 else 2)] = True
+        thrust = thrust or j == 9
+    if every:
+        need[:] = True
     for s in range(2):
         for j in range(10):
             first[s, j] = -1
-            found[s, j] = 0.0
-    every = values.shape[0] > 0
-    need = np.zeros(3, dtype=np.bool_)
-    for j in range(10):
-        lim = bounds[0, j] < np.inf or bounds[1, j] > -np.inf
-        if lim or every:
-            if j < 3:
-                need[1] = True
-            elif j < 6 or j == 9:
-                need[2] = True
-            else:
-                need[0] = True
-    upper = np.empty(10)
-    lower = np.empty(10)
-    for j in range(10):
-        upper[j] = bounds[0, j] + tol
-        lower[j] = bounds[1, j] - tol
-    D = np.zeros((3, d1, 3))  # the segment's coefficients of tau^j in r^(k), real time
+            found[s, j, 0] = found[s, j, 1] = 0.0
+    explicit = t_in.shape[0] > 0
+    n_pts = t_in.shape[0] if explicit else n_grid
+    start, stop = breaks[0], breaks[n]
+    step = (stop - start) / (n_pts - 1) if n_pts > 1 else 0.0
+    D = np.zeros((3, d1, 3))  # the segment's coefficients of tau^j in r^(k) (real time)
     d = np.zeros(9)  # r^(k)_a at the point, column 3 k + a
-    q = np.zeros(10)
-    seg, T = -1, 1.0
     n_found = 0
-    for p in range(t.shape[0]):
-        x = t[p]
-        i = max(seg, 0)
-        while i < n - 1 and x >= breaks[i + 1]:
-            i += 1
-        if i != seg:
-            seg = i
-            T = breaks[i + 1] - breaks[i]
-            for k in range(3):
-                if need[k]:
-                    scale = T ** -float(k)
-                    for j in range(d1 - k):
-                        f = 1.0
-                        for m in range(j + 1, j + k + 1):
-                            f *= m  # (j + k)! / j!
-                        for a in range(3):
-                            D[k, j, a] = coeffs[i, j + k, a] * f * scale
-        tau = (x - breaks[seg]) / T
+    p = 0
+    for i in range(n):
+        # The points of segment i: from p while before the next break (the last segment: all).
+        end = p
+        if i == n - 1:
+            end = n_pts
+        else:
+            while end < n_pts and _grid_point(t_in, explicit, end, n_pts, start, step, stop) < breaks[i + 1]:
+                end += 1
+        if end == p:
+            continue
+        T = breaks[i + 1] - breaks[i]
         for k in range(3):
             if need[k]:
-                for a in range(3):
-                    acc = D[k, d1 - 1 - k, a]
-                    for j in range(d1 - 2 - k, -1, -1):
-                        acc = acc * tau + D[k, j, a]
-                    d[3 * k + a] = acc
-        if every:
-            for c in range(9):
-                values[p, c] = d[c]
-        for a in range(3):
-            q[_Q_VEL + a] = abs(d[3 + a])
-            q[_Q_ACC + a] = abs(d[6 + a])
-            q[_Q_POS + a] = d[a]
-        if need[2]:
-            az = d[8] + g
-            q[_Q_THRUST] = mass * np.sqrt(d[6] * d[6] + d[7] * d[7] + az * az)
-        for j in range(10):
-            v = q[j]
-            if v > upper[j] and first[0, j] < 0:
-                first[0, j] = p
-                found[0, j] = v
-                n_found += 1
-            if v < lower[j] and first[1, j] < 0:
-                first[1, j] = p
-                found[1, j] = v
-                n_found += 1
+                scale = T ** -float(k)
+                for j in range(d1 - k):
+                    f = 1.0
+                    for m in range(j + 1, j + k + 1):
+                        f *= m  # (j + k)! / j!
+                    for a in range(3):
+                        D[k, j, a] = coeffs[i, j + k, a] * f * scale
+        for p in range(p, end):
+            x = _grid_point(t_in, explicit, p, n_pts, start, step, stop)
+            tau = (x - breaks[i]) / T
+            for k in range(3):
+                if need[k]:  # Horner's rule, the three axes as independent chains
+                    top = d1 - 1 - k
+                    a0, a1, a2 = D[k, top, 0], D[k, top, 1], D[k, top, 2]
+                    for j in range(top - 1, -1, -1):
+                        a0 = a0 * tau + D[k, j, 0]
+                        a1 = a1 * tau + D[k, j, 1]
+                        a2 = a2 * tau + D[k, j, 2]
+                    d[3 * k], d[3 * k + 1], d[3 * k + 2] = a0, a1, a2
+            if every:
+                for c in range(9):
+                    values[p, c] = d[c]
+            u1 = 0.0
+            if thrust:
+                az = d[8] + g
+                u1 = mass * np.sqrt(d[6] * d[6] + d[7] * d[7] + az * az)
+            for c in range(n_checks):
+                j, side = check_q[c], check_s[c]
+                if first[side, j] >= 0:
+                    continue
+                if j < 6:
+                    v = abs(d[3 + j])  # |r'_a| (j = a) or |r''_a| (j = 3 + a): column 3 + j
+                elif j < 9:
+                    v = d[j - 6]
+                else:
+                    v = u1
+                if (v > check_b[c]) if side else (v < check_b[c]):
+                    first[side, j] = p
+                    found[side, j, 0], found[side, j, 1] = v, x
+                    n_found += 1
+        p = end
     return n_found
+
+
+@numba.njit(cache=True, nogil=True)
+def _pins_kernel(mask, values, lt, mass, g, u_min, u_max):  # pragma: no cover (compiled)
+    """Whether a pinned value is beyond its own bound: |velocity|, |acceleration| beyond their
+    bounds in ``lt`` (:func:`_limit_table`) by more than 1e-12, a position outside the box,
+    or a pinned acceleration needing a thrust ``mass |r'' + g a3|`` outside [u_min, u_max].
+    ``mask`` (n, 5) and ``values`` (n, 5, 3) are the problem's pins (read-only). Compiled:
+    the numpy version was a dozen calls on arrays of a few numbers.
+    """
+    for i in range(mask.shape[0]):
+        for a in range(3):
+            if mask[i, 0] and (values[i, 0, a] < lt[0, 0, a] or values[i, 0, a] > lt[1, 0, a]):
+                return True
+            for k in (1, 2):
+                if mask[i, k] and abs(values[i, k, a]) > lt[1, k, a] + 1e-12:
+                    return True
+        if mask[i, 2] and (u_min > -np.inf or u_max < np.inf):
+            az = values[i, 2, 2] + g
+            u1 = mass * np.sqrt(values[i, 2, 0] * values[i, 2, 0] + values[i, 2, 1] * values[i, 2, 1] + az * az)
+            if not u_min <= u1 <= u_max:
+                return True
+    return False
+
+
+@numba.njit(cache=True, nogil=True)
+def _hermite_kernel(T, pins, in_free, mats, sample_rows, slot_order, axis_slots, keep, const, lt, infty,
+                    P, qT, rows, offsets, L, w0, A, lower, upper):  # pragma: no cover (compiled)
+    """The order-7 reduced problem (:func:`_hermite_reduced`) in one pass; returns its status.
+
+    Inputs: durations ``T`` (n,), the problem's pins (n + 1, 5, 3) and the structure's
+    ``in_free`` (4 (n + 1),: node derivative -> free unknown or -1), ``mats`` = [H0, A^-1]
+    of the closed form, ``sample_rows[o]`` (ns, 8) the tau-derivative of order
+    ``slot_order[o]`` at the samples in the scaled endpoint derivatives, ``axis_slots`` the
+    slots of the per-axis limits in row order, the rows OSQP gets (``keep``) and the constant
+    ones (``const``), the limit table ``lt`` (:func:`_limit_table`) and OSQP's infinity.
+
+    Fills ``P = 2 K_ff`` (nz, nz), ``qT = (2 K_fp x_p)^T`` (3, nz) (the segment costs
+    ``(s~ d)^T H0 (s~ d)``, ``s~_k = T^(k + 1/2 - 4)``, scattered as in
+    :class:`~offboard.planner.euler_lagrange.HermiteStructure`), the sample rows
+    ``rows[o]`` (n ns, nz) and their offsets from the pins ``offsets[o]`` (n ns, 3), P's
+    lower Cholesky factor ``L`` and the unconstrained optima ``w0 = -P^-1 q`` (3, nz), and
+    the per-axis OSQP data: ``A`` (the kept rows of every per-axis slot, stacked), ``lower``
+    and ``upper`` (3, rows: bounds minus offsets, clipped to +-infty). Status: bit 1 if P is
+    not positive definite (L, w0 then undefined), bit 2 if a constant row is beyond its
+    bounds by more than 1e-9. Compiled: numpy took ~40 calls on arrays of a few dozen numbers.
+    """
+    h0, ainv = mats[0], mats[1]
+    n, nz = T.shape[0], P.shape[0]
+    n_slots, ns = sample_rows.shape[0], sample_rows.shape[1]
+    P[:, :] = 0.0
+    qT[:, :] = 0.0
+    rows[:, :, :] = 0.0
+    offsets[:, :, :] = 0.0
+    sw = np.empty(8)
+    s = np.empty(8)
+    for i in range(n):
+        t = T[i]
+        p = 1.0
+        for k in range(4):
+            e = k + 0.5 - 4.0
+            sw[k] = t**e
+            sw[k + 4] = sw[k]
+            s[k] = p  # T^k: real -> tau units
+            s[k + 4] = p
+            p *= t
+        for j in range(8):
+            fj = in_free[i * 4 + j]
+            if fj < 0:
+                continue
+            for l in range(8):
+                v = h0[j, l] * (sw[j] * sw[l])
+                gl = i * 4 + l
+                fl = in_free[gl]
+                if fl >= 0:
+                    P[fj, fl] += v
+                else:
+                    for a in range(3):
+                        qT[a, fj] += v * pins[gl // 4, gl % 4, a]
+        for o in range(n_slots):
+            tk = t ** -float(slot_order[o])
+            for m in range(ns):
+                r = i * ns + m
+                for e in range(8):
+                    R = sample_rows[o, m, e] * (s[e] * tk)
+                    ge = i * 4 + e
+                    f = in_free[ge]
+                    if f >= 0:
+                        rows[o, r, f] = R
+                    else:
+                        for a in range(3):
+                            offsets[o, r, a] += R * pins[ge // 4, ge % 4, a]
+    for j in range(nz):
+        for l in range(nz):
+            P[j, l] *= 2.0
+        for a in range(3):
+            qT[a, j] *= 2.0
+    status = 0
+    L[:, :] = 0.0
+    for j in range(nz):  # Cholesky P = L L^T
+        d = P[j, j]
+        for k in range(j):
+            d -= L[j, k] * L[j, k]
+        if not d > 0.0:
+            status |= 1
+            break
+        d = np.sqrt(d)
+        L[j, j] = d
+        for i in range(j + 1, nz):
+            acc = P[i, j]
+            for k in range(j):
+                acc -= L[i, k] * L[j, k]
+            L[i, j] = acc / d
+    if status == 0:
+        for a in range(3):  # L y = -q, then L^T w0 = y
+            for i in range(nz):
+                acc = -qT[a, i]
+                for k in range(i):
+                    acc -= L[i, k] * w0[a, k]
+                w0[a, i] = acc / L[i, i]
+            for i in range(nz - 1, -1, -1):
+                acc = w0[a, i]
+                for k in range(i + 1, nz):
+                    acc -= L[k, i] * w0[a, k]
+                w0[a, i] = acc / L[i, i]
+    mk = keep.shape[0]
+    for c in range(axis_slots.shape[0]):
+        o = axis_slots[c]
+        k = slot_order[o]
+        for idx in range(mk):
+            r = keep[idx]
+            row = c * mk + idx
+            for j in range(nz):
+                A[row, j] = rows[o, r, j]
+            for a in range(3):
+                off = offsets[o, r, a]
+                lower[a, row] = min(max(lt[0, k, a] - off, -infty), infty)
+                upper[a, row] = min(max(lt[1, k, a] - off, -infty), infty)
+        for r in const:
+            for a in range(3):
+                off = offsets[o, r, a]
+                if lt[0, k, a] - off > 1e-9 or lt[1, k, a] - off < -1e-9:
+                    status |= 2
+    return status
+
+
+@numba.njit(cache=True, nogil=True)
+def _hermite_finish(T, pins, in_free, mats, q_hi, W, coeffs):  # pragma: no cover (compiled)
+    """Order 7: the coefficients (n, 8, 3) of every segment, ``A^-1 (s * [d_i, d_i+1])`` with
+    ``s_k = T^k`` and the node derivatives d free (``W``, (nz, 3)) or pinned, into
+    ``coeffs``; returns eq. (29) summed over the axes, ``sum_i T_i^-7 c_hi^T Q_hi c_hi`` on
+    the coefficients of tau^4 and up (no absolute position enters). Compiled: a gather, a
+    matmul and an einsum on a few hundred numbers.
+    """
+    ainv = mats[1]
+    n = T.shape[0]
+    e = np.empty(8)
+    cost = 0.0
+    for i in range(n):
+        t = T[i]
+        for a in range(3):
+            p = 1.0
+            for k in range(4):
+                for half in range(2):
+                    g = (i + half) * 4 + k
+                    f = in_free[g]
+                    e[half * 4 + k] = (W[f, a] if f >= 0 else pins[i + half, k, a]) * p
+                p *= t
+            for j in range(8):
+                acc = 0.0
+                for k in range(8):
+                    acc += ainv[j, k] * e[k]
+                coeffs[i, j, a] = acc
+        seg = 0.0
+        for a in range(3):
+            for j in range(4):
+                acc = 0.0
+                for k in range(4):
+                    acc += q_hi[j, k] * coeffs[i, 4 + k, a]
+                seg += coeffs[i, 4 + j, a] * acc
+        cost += seg * t**-7.0
+    return cost
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _grid_point(t_in, explicit, p, n_pts, start, step, stop):  # pragma: no cover (compiled)
+    """Point p of :func:`_grid_kernel`'s grid: ``t_in[p]``, or numpy's linspace value."""
+    if explicit:
+        return t_in[p]
+    if p == n_pts - 1 and p > 0:
+        return stop
+    return float(p) * step + start

@@ -345,7 +345,113 @@ def test_each_kernel_compiles_one_specialization():
     spec["waypoints"] = spec["waypoints"][:4]
     plan(spec, "osqp")
     test_dense_check_grid_matches_brute_force_evaluation()
-    kernels = [v for v in vars(osqp_qp).values() if hasattr(v, "signatures") and hasattr(v, "py_func")]
-    assert len(kernels) >= 3
-    for k in kernels:
-        assert len(k.signatures) == 1, (k.__name__, k.signatures)
+    kernels = {name: v for name, v in vars(osqp_qp).items() if hasattr(v, "signatures") and hasattr(v, "py_func")}
+    entry = {"_refine_kernel", "_grid_kernel", "_hermite_kernel", "_hermite_finish", "_pins_kernel"}
+    assert entry <= set(kernels)
+    for name, k in kernels.items():  # helpers called only from compiled code may have none
+        assert len(k.signatures) == (1 if name in entry else len(k.signatures[:1])), (name, k.signatures)
+
+
+# --- order-7 reduced problem and pin check ------------------------------------------------
+
+
+def pinned_tour_spec() -> dict:
+    """(d) with a velocity pinned at waypoint 3, an acceleration at waypoint 6, a position box
+    and acceleration limits too (three limited orders, pinned and free unknowns mixed)."""
+    spec = tour_spec()
+    spec["waypoints"][3]["velocity"] = [0.3, -0.2, 0.1]
+    spec["waypoints"][6]["acceleration"] = [0.5, 0.0, -0.4]
+    spec["limits"] = {**spec["limits"], "acceleration_m_s2": [4.0, 4.0, 4.0],
+                      "position_min_m": [-20.0, -20.0, -20.0], "position_max_m": [20.0, 20.0, 20.0]}
+    return spec
+
+
+@pytest.mark.parametrize("make", [tour_spec, pinned_tour_spec])
+def test_order_7_reduced_problem_is_the_trajectory_it_describes(make):
+    """GIVEN (d), and (d) with interior pins and three limited orders
+    WHEN the order-7 reduced problem is built (one compiled pass) and random unknowns W are
+    turned into a trajectory by its finish()
+    THEN for every W: rows[k] W + offsets[k] are the trajectory's own k-th derivatives at the
+    sample points (Trajectory.position_derivative); the reported cost is the snap integral by
+    Gauss-Legendre quadrature and the quadratic 1/2 w^T P w + q^T w plus the cost at W = 0;
+    the pins hold; L L^T = P and w0 = -P^-1 q; and A, lower, upper are the numpy
+    construction's (_axis_rows, _axis_bounds) on the structure's rows.
+    """
+    from offboard.planner.trajectory import Trajectory
+
+    pr = parse_spec(make())
+    lim = pr.limits
+    orders = {k for k, b in ((1, lim.velocity_m_s), (2, lim.acceleration_m_s2), (0, lim.position_max_m)) if b is not None}
+    red = osqp_qp._hermite_reduced(pr, lim.samples_per_segment, orders)
+    L, w0, A, lower, upper, status = red.per_axis
+    assert status == 0
+    assert np.allclose(L @ L.T, red.P, rtol=1e-12, atol=1e-12 * np.abs(red.P).max())
+    assert np.allclose(w0.T, -np.linalg.solve(red.P, red.q), rtol=1e-9, atol=1e-9 * np.abs(w0).max())
+    keep = red.structure.keep
+    assert np.array_equal(A, osqp_qp._axis_rows(red, lim, keep))
+    lo, hi = osqp_qp._axis_bounds(red, lim, keep)
+    assert np.array_equal(lower, lo) and np.array_equal(upper, hi)
+    ns = lim.samples_per_segment
+    T = pr.durations_s
+    t = np.concatenate([pr.times_s[i] + np.linspace(0.0, 1.0, ns) * T[i] for i in range(T.size)])
+    t = np.minimum(t, pr.times_s[-1])
+    _, cost0 = red.finish(np.zeros((red.n, 3)))
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        W = rng.normal(size=(red.n, 3))
+        coeffs, cost = red.finish(W)
+        traj = Trajectory(pr.times_s, coeffs, np.zeros((T.size, 4)))
+        for k in orders:
+            # the sample at tau = 1 of segment i is evaluated on segment i + 1 by the trajectory: continuity
+            want = traj.position_derivative(t, k)
+            got = red.rows[k] @ W + red.offsets[k]
+            assert np.max(np.abs(got - want)) <= 1e-9 * max(1.0, np.abs(want).max())
+        assert cost == pytest.approx(traj.snap_cost_by_quadrature(), rel=1e-9)
+        quad = sum(0.5 * W[:, a] @ red.P @ W[:, a] + red.q[:, a] @ W[:, a] for a in range(3))
+        assert cost == pytest.approx(cost0 + quad, rel=1e-9)
+        for i, v in enumerate(pr.vertices):
+            for k, val in v.constraints.items():
+                assert np.allclose(traj.position_derivative(pr.times_s[i], k), val, atol=1e-9)
+
+
+def test_pin_check_agrees_with_a_plain_evaluation():
+    """GIVEN random pins (positions, velocities, accelerations at random waypoints) and random
+    limits, thrust included
+    WHEN the compiled pin check runs THEN it says what a plain Python evaluation of the
+    conditions says (|v|, |a| beyond their bounds by 1e-12, a position outside the box, a
+    pinned acceleration needing a thrust outside [min, max])."""
+    from offboard.planner.osqp_qp import _any_pin_beyond_limits, vehicle_of
+
+    rng = np.random.default_rng(11)
+    verdicts = []
+    for trial in range(60):
+        spec = {"waypoints": [{"t": float(i), "position": rng.uniform(-2, 2, 3).tolist()} for i in range(4)], "order": 7}
+        for w in spec["waypoints"]:
+            for key in ("velocity", "acceleration"):
+                if rng.uniform() < 0.4:
+                    w[key] = rng.uniform(-2, 2, 3).tolist()
+        spec["waypoints"][0].update(REST)
+        limits = {"velocity_m_s": rng.uniform(0.5, 2.5, 3).tolist()}
+        if rng.uniform() < 0.5:
+            limits["acceleration_m_s2"] = rng.uniform(0.5, 2.5, 3).tolist()
+        if rng.uniform() < 0.5:
+            limits["position_min_m"] = rng.uniform(-2.5, -1.0, 3).tolist()
+            limits["position_max_m"] = rng.uniform(1.0, 2.5, 3).tolist()
+        limits["thrust"] = bool(rng.uniform() < 0.5)
+        spec["limits"] = limits
+        pr = parse_spec(spec)
+        lim = pr.limits
+        vehicle = vehicle_of(pr) if lim.thrust else None
+        want = False
+        for v in pr.vertices:
+            for k, bound in ((1, lim.velocity_m_s), (2, lim.acceleration_m_s2)):
+                if bound is not None and k in v.constraints and np.any(np.abs(v.constraints[k]) > bound + 1e-12):
+                    want = True
+            if 0 in v.constraints and lim.position_min_m is not None:
+                want |= bool(np.any(v.constraints[0] < lim.position_min_m) or np.any(v.constraints[0] > lim.position_max_m))
+            if vehicle is not None and 2 in v.constraints:
+                u1 = vehicle.mass_kg * np.linalg.norm(v.constraints[2] + [0.0, 0.0, vehicle.gravity_m_s2])
+                want |= not vehicle.thrust_min_n <= u1 <= vehicle.thrust_max_n
+        assert _any_pin_beyond_limits(pr, vehicle) == want
+        verdicts.append(want)
+    assert 10 <= sum(verdicts) <= 50  # both verdicts are exercised
