@@ -504,8 +504,9 @@ class Autopilot:
         normalized_to_newtons: the vehicle's thrust model, normalized [0, 1] -> N.
         initial_position_enu_m: where the vehicle boots (home), ENU, m.
         initial_yaw_rad: its heading, rad (ENU).
-        available_message_ids: messages the links can send; REQUEST_MESSAGE and
-            SET_MESSAGE_INTERVAL for others are DENIED (``None``: accept every id).
+        available_message_ids: messages the links can send; REQUEST_MESSAGE for others is DENIED and
+            SET_MESSAGE_INTERVAL FAILED, as PX4 answers for an id it has no stream for (``None``: accept
+            every id).
 
     Call order per simulation step (all times in simulated seconds, ``t_s``):
     ``handle_*`` for each message received, then :meth:`update` once, which
@@ -787,14 +788,7 @@ class Autopilot:
             self._out.append(GripperAction(int(p[0]) if math.isfinite(p[0]) else 0, grab=(action == 1)))
             return MAV_RESULT.ACCEPTED
         if c == MAV_CMD.SET_MESSAGE_INTERVAL:
-            if not math.isfinite(p[0]) or not math.isfinite(p[1]) or not self._can_send(int(p[0])):
-                return MAV_RESULT.DENIED
-            if int(p[0]) == MSG_ID_HEARTBEAT:
-                # PX4 never changes its heartbeat rate (the link liveness GCSs watch); it answers FAILED,
-                # the stub DENIED as for every interval it refuses
-                return MAV_RESULT.DENIED
-            self._out.append(MessageInterval(int(p[0]), int(p[1])))
-            return MAV_RESULT.ACCEPTED
+            return self._set_message_interval(p)
         if c == MAV_CMD.REQUEST_MESSAGE:
             if not math.isfinite(p[0]) or not self._can_send(int(p[0])):
                 return MAV_RESULT.DENIED
@@ -807,6 +801,30 @@ class Autopilot:
             self._out.append(MessageRequest(MSG_ID_HOME_POSITION))
             return MAV_RESULT.ACCEPTED
         return MAV_RESULT.UNSUPPORTED
+
+    def _set_message_interval(self, p) -> MAV_RESULT:
+        """MAV_CMD_SET_MESSAGE_INTERVAL as PX4's ``MavlinkReceiver::set_message_interval`` (mavlink_receiver.cpp,
+        main): FAILED (never DENIED) for HEARTBEAT, for an id with no stream, and for a non-zero param3
+        (stream rate), param4 or param7 (response target), which current main does not support (v1.15 took
+        param3 as a link data rate instead); interval < 0 (-1) stops the stream, 0 (or NaN) restores its
+        default rate, > 0 is the interval in us; all three ACCEPTED."""
+        if not math.isfinite(p[0]):
+            return MAV_RESULT.FAILED
+        message_id = round(p[0])
+        if message_id == MSG_ID_HEARTBEAT or not self._can_send(message_id):
+            return MAV_RESULT.FAILED
+        for extra in (p[2], p[3], p[6]):
+            if math.isfinite(extra) and int(extra + 0.5) != 0:
+                return MAV_RESULT.FAILED
+        interval = p[1]
+        if interval < -1e-5:
+            interval_us = -1
+        elif interval > 1e-5:
+            interval_us = max(1, round(interval))
+        else:
+            interval_us = 0  # includes NaN: PX4's comparisons fall through to the default rate
+        self._out.append(MessageInterval(message_id, interval_us))
+        return MAV_RESULT.ACCEPTED
 
     def _can_send(self, message_id: int) -> bool:
         return self.available_message_ids is None or message_id in self.available_message_ids

@@ -554,23 +554,50 @@ def test_rate_setpoint_is_tracked_closed_loop():
     assert v.quad.state.omega_flu_rad_s[2] == pytest.approx(-1.0, abs=0.1)
 
 
-def test_request_for_a_message_the_stub_cannot_send_is_denied():
-    """GIVEN the set of messages the links can send WHEN REQUEST_MESSAGE or SET_MESSAGE_INTERVAL names
-    another one THEN DENIED (so a client such as MAVSDK does not wait for it)."""
+def test_request_for_a_message_the_stub_cannot_send_is_refused():
+    """GIVEN the set of messages the links can send WHEN REQUEST_MESSAGE names another one THEN DENIED;
+    WHEN SET_MESSAGE_INTERVAL names one THEN FAILED (PX4's answers for an id with no stream), so a client
+    such as MAVSDK does not wait for it."""
     ap = Autopilot(AutopilotParams(), lambda c: c, available_message_ids=frozenset({148, 242}))
     assert cmd(ap, 0.0, MAV_CMD.REQUEST_MESSAGE, 148) == MAV_RESULT.ACCEPTED
     assert cmd(ap, 0.0, MAV_CMD.REQUEST_MESSAGE, 397) == MAV_RESULT.DENIED
-    assert cmd(ap, 0.0, MAV_CMD.SET_MESSAGE_INTERVAL, 24, 100000) == MAV_RESULT.DENIED
+    assert cmd(ap, 0.0, MAV_CMD.SET_MESSAGE_INTERVAL, 24, 100000) == MAV_RESULT.FAILED
+    assert not [o for o in ap.drain() if isinstance(o, MessageInterval)]
 
 
 def test_heartbeat_interval_cannot_be_changed():
     """GIVEN SET_MESSAGE_INTERVAL for HEARTBEAT (id 0), to stop it or to change its rate WHEN handled
-    THEN refused and no interval is queued: as PX4, the 1 Hz heartbeat that tells GCSs the link is
+    THEN FAILED and no interval is queued: as PX4, the 1 Hz heartbeat that tells GCSs the link is
     alive cannot be silenced by a client."""
     ap = make()
-    for interval_us in (-1, 100000):
-        assert cmd(ap, 0.0, MAV_CMD.SET_MESSAGE_INTERVAL, 0, interval_us) == MAV_RESULT.DENIED
+    for interval_us in (-1, 0, 100000):
+        assert cmd(ap, 0.0, MAV_CMD.SET_MESSAGE_INTERVAL, 0, interval_us) == MAV_RESULT.FAILED
     assert not [o for o in ap.drain() if isinstance(o, MessageInterval)]
+
+
+@pytest.mark.parametrize(
+    "interval,expected",
+    [(-1, -1), (-5, -1), (0, 0), (math.nan, 0), (20000, 20000)],
+)
+def test_message_interval_disable_default_and_rate(interval, expected):
+    """GIVEN a message the links can send WHEN SET_MESSAGE_INTERVAL with interval -1 (or any negative),
+    0 (or NaN) or a positive value THEN ACCEPTED and the stream is stopped, set to its default rate or to
+    that interval (PX4's set_message_interval)."""
+    ap = make()
+    assert cmd(ap, 0.0, MAV_CMD.SET_MESSAGE_INTERVAL, 31, interval) == MAV_RESULT.ACCEPTED
+    assert MessageInterval(31, expected) in ap.drain()
+
+
+@pytest.mark.parametrize("index", [2, 3, 6])
+def test_message_interval_with_unsupported_extras_fails(index):
+    """GIVEN SET_MESSAGE_INTERVAL with a non-zero param3 (rate), param4 or param7 (response target) WHEN
+    handled THEN FAILED and nothing changes (PX4 main supports none of them); NaN there is ignored."""
+    ap = make()
+    params = [31.0, 20000.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    params[index] = 1.0
+    assert cmd(ap, 0.0, MAV_CMD.SET_MESSAGE_INTERVAL, *params) == MAV_RESULT.FAILED
+    params[index] = math.nan
+    assert cmd(ap, 0.0, MAV_CMD.SET_MESSAGE_INTERVAL, *params) == MAV_RESULT.ACCEPTED
 
 
 def test_parameters_by_px4_name():
