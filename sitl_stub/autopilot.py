@@ -23,7 +23,7 @@ failsafe framework and the multicopter land detector:
 * **Offboard loss**: in OFFBOARD, no setpoint for ``COM_OF_LOSS_T`` starts a
   failsafe: the vehicle holds (AUTO.LOITER) for ``COM_FAIL_ACT_T``, then takes the
   action of ``COM_OBL_RC_ACT`` (4 = Land by default here; 5 = Hold; 6 = Terminate,
-  modelled as a kill; 7 = Disarm; 0-3 need RC or RTL and fall back to Land). The user's intention stays OFFBOARD,
+  see flight termination; 7 = Disarm; 0-3 need RC or RTL and fall back to Land). The user's intention stays OFFBOARD,
   so fresh setpoints clear the failsafe and return to OFFBOARD, as PX4's
   failsafe framework does for this condition.
 * **Arming** (``MAV_CMD_COMPONENT_ARM_DISARM``, 400): arming is refused when the
@@ -31,6 +31,14 @@ failsafe framework and the multicopter land detector:
   not skip these checks, since PX4 runs them for every external arm command
   (``arm(reason, from_external || !forced)``). Disarming in the air is refused
   unless param2 is 21196, which disarms at once (kill).
+* **Flight termination** (``MAV_CMD_DO_FLIGHTTERMINATION``, 185, after ``Commander::handle_command``
+  of v1.15/v1.16): param1 > 0.5 while armed is ACCEPTED and terminates; param1 <= 0.5 (or NaN), or
+  disarmed, is DENIED. Termination stops the motors at once and latches: the mode is TERMINATION
+  (custom main mode 10), HEARTBEAT ``system_status`` is MAV_STATE_FLIGHT_TERMINATION (8), mode changes
+  are refused and arming is refused (TEMPORARILY_REJECTED and a critical STATUSTEXT) until a reboot.
+* **Reboot** (``MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN``, 246): param1 = 1 while disarmed is ACCEPTED and the
+  state machine restarts as from a fresh boot (home at the current position, parameters kept, the
+  termination latch cleared); param1 = 0 is ACCEPTED and does nothing; anything else, or armed, DENIED.
 * **Land detector**: ``landed`` once the vehicle touches the ground and its
   vertical speed stays below ``LNDMC_Z_VEL_MAX`` and its horizontal speed below
   ``LNDMC_XY_VEL_MAX`` (PX4's default 1.5 m/s) for ``LNDMC_TRIG_TIME``; auto-disarm
@@ -62,6 +70,9 @@ Known deviations from PX4 (kept simple on purpose):
 * PX4 keeps the mode in force when it arms; the stub too, but a landed vehicle
   in hold or position mode stays on the ground until a takeoff or offboard
   setpoint lifts it (as PX4's land detector keeps it "landed").
+* Termination disarms at once; PX4 keeps the vehicle armed with its outputs locked down for
+  ``COM_KILL_DISARM`` (5 s) before "Disarmed by lockdown". A reboot restarts the autopilot state
+  only: simulated time (``time_boot_ms``) and the links' stream rates go on (see :mod:`sitl_stub.sim`).
 * Only the commands listed in :class:`MAV_CMD` are executed; all others are
   answered UNSUPPORTED, including some that PX4 would run (DO_REPOSITION,
   NAV_RETURN_TO_LAUNCH, MISSION_START, ...). DO_GRIPPER is acknowledged and
@@ -123,6 +134,7 @@ class MAV_CMD(enum.IntEnum):
     DO_SET_MODE = 176
     DO_FLIGHTTERMINATION = 185
     DO_GRIPPER = 211
+    PREFLIGHT_REBOOT_SHUTDOWN = 246
     COMPONENT_ARM_DISARM = 400
     GET_HOME_POSITION = 410
     SET_MESSAGE_INTERVAL = 511
@@ -171,7 +183,7 @@ class NavState(enum.Enum):
     ACRO = (5, 0)
     OFFBOARD = (6, 0)
     STAB = (7, 0)
-    TERMINATION = (10, 0)  # PX4_CUSTOM_MAIN_MODE_TERMINATION (v1.16+); never entered here: a kill disarms
+    TERMINATION = (10, 0)  # PX4_CUSTOM_MAIN_MODE_TERMINATION (v1.16+): flight termination, latched until reboot
 
     @property
     def label(self) -> str:
@@ -524,6 +536,13 @@ class Autopilot:
         self.params = params
         self.available_message_ids = available_message_ids
         self._to_newtons = normalized_to_newtons
+        self._out: list = []
+        self._boot(initial_position_enu_m, initial_yaw_rad)
+
+    def _boot(self, position_enu_m, yaw_rad: float) -> None:
+        """The state of a fresh boot at ``position_enu_m`` (home): at construction and after a reboot command.
+        Parameters survive (PX4 keeps them in storage), so does the outgoing queue."""
+        initial_position_enu_m, initial_yaw_rad = position_enu_m, yaw_rad
         self.armed = False
         self.user_intention = NavState.POSCTL
         self.nav_state = NavState.POSCTL
@@ -548,8 +567,9 @@ class Autopilot:
         self._hold: _Hold | None = None
         self._takeoff_target_z_m: float | None = None
         self.killed = False
+        self.terminated = False
+        self._reboot_requested = False
         self._t_s = 0.0
-        self._out: list = []
 
     # --- status the telemetry reads --------------------------------------------
 
@@ -564,6 +584,8 @@ class Autopilot:
         if self.armed:
             m |= MAV_MODE_FLAG_SAFETY_ARMED
         s = self.nav_state
+        if s is NavState.TERMINATION:
+            return m  # no control loop runs: no manual, stabilize, guided or auto flag
         if s in (NavState.MANUAL, NavState.ACRO, NavState.STAB, NavState.ALTCTL, NavState.POSCTL):
             m |= MAV_MODE_FLAG_MANUAL_INPUT_ENABLED
         if s not in (NavState.MANUAL, NavState.ACRO):
@@ -576,7 +598,13 @@ class Autopilot:
 
     @property
     def system_status(self) -> int:
-        """MAV_STATE: 3 standby, 4 active, 5 critical (failsafe)."""
+        """MAV_STATE: 3 standby, 4 active, 5 critical (failsafe), 8 flight termination.
+
+        As PX4's HEARTBEAT stream (streams/HEARTBEAT.hpp): the termination override wins over the
+        arming state, so a terminated vehicle reports 8 until it reboots.
+        """
+        if self.terminated:
+            return 8
         if self.failsafe:
             return 5
         return 4 if self.armed else 3
@@ -595,7 +623,7 @@ class Autopilot:
         """SYS_STATUS's pre-arm bit: armed, or arming would be accepted now."""
         if self.armed:
             return True
-        if not self._can_run(t_s, self.nav_state):
+        if self.terminated or not self._can_run(t_s, self.nav_state):
             return False
         return self.vision_ok or not self.params.require_vision_to_arm
 
@@ -707,6 +735,9 @@ class Autopilot:
         result = self._execute(t_s, cmd)
         ack = CommandAck(cmd.command, result, cmd.source_system, cmd.source_component)
         self._out.insert(mark, ack)  # the ACK goes out before the texts the command produced
+        if self._reboot_requested:
+            # PX4 answers the reboot command first, then restarts; here the state restarts at once
+            self._boot(np.array(self._position_enu_m, dtype=float), self._yaw_rad)
         return ack
 
     # --- the step ----------------------------------------------------------------
@@ -775,10 +806,22 @@ class Autopilot:
             self._text(6, "Landing at current position")
             return MAV_RESULT.ACCEPTED
         if c == MAV_CMD.DO_FLIGHTTERMINATION:
-            if p[0] > 0.5:
-                if not self.armed:
-                    return MAV_RESULT.DENIED
-                self._kill(t_s, "flight termination")
+            # Commander::handle_command (v1.15/v1.16 and main): DENIED unless param1 > 0.5 (so 0, other small
+            # values and NaN are DENIED; 2 terminates as 1 does), DENIED when disarmed, else the user intention
+            # becomes TERMINATION (ACCEPTED). No circuit breaker is consulted for the command.
+            if not p[0] > 0.5 or not self.armed:
+                return MAV_RESULT.DENIED
+            self._terminate(t_s, "flight termination command")
+            return MAV_RESULT.ACCEPTED
+        if c == MAV_CMD.PREFLIGHT_REBOOT_SHUTDOWN:
+            # Commander::handle_command: param1 (truncated to int) 0 = nothing for the autopilot (ACCEPTED);
+            # 1 = reboot, only when disarmed (ACCEPTED, then the reboot); anything else, or armed, DENIED
+            # (SITL has no power control for 2 = shutdown; 3 = bootloader is not modelled)
+            action = int(p[0]) if math.isfinite(p[0]) else -1
+            if action == 0:
+                return MAV_RESULT.ACCEPTED
+            if action == 1 and not self.armed:
+                self._reboot_requested = True
                 return MAV_RESULT.ACCEPTED
             return MAV_RESULT.DENIED
         if c == MAV_CMD.DO_GRIPPER:
@@ -866,7 +909,7 @@ class Autopilot:
         return True
 
     def _change_intention(self, t_s: float, state: NavState) -> bool:
-        if not self._can_run(t_s, state):
+        if self.terminated or not self._can_run(t_s, state):
             if state is NavState.OFFBOARD:
                 self._text(2, "Switching to Offboard is currently not available: no offboard signal")
             else:
@@ -888,6 +931,10 @@ class Autopilot:
     def _arm(self, t_s: float) -> MAV_RESULT:
         if self.armed:
             return MAV_RESULT.ACCEPTED
+        if self.terminated:
+            # PX4: termination is permanent until a reboot; a refused arm command is TEMPORARILY_REJECTED
+            self._text(2, "Arming denied: flight terminated, reboot required")
+            return MAV_RESULT.TEMPORARILY_REJECTED
         if not self._can_run(t_s, self.nav_state):
             self._text(2, f"Arming denied: {self.nav_state.label} cannot run")
             return MAV_RESULT.TEMPORARILY_REJECTED
@@ -922,12 +969,24 @@ class Autopilot:
         # PX4's user intention survives disarming except for modes that end with the flight
         if self.user_intention in (NavState.AUTO_LAND, NavState.AUTO_TAKEOFF):
             self.user_intention = NavState.AUTO_LOITER
-        self._enter(t_s, self.user_intention if self._can_run(t_s, self.user_intention) else NavState.AUTO_LOITER)
+        if self.terminated:
+            self._enter(t_s, NavState.TERMINATION)
+        else:
+            self._enter(t_s, self.user_intention if self._can_run(t_s, self.user_intention) else NavState.AUTO_LOITER)
         self._text(6, f"Disarmed by {reason}")
 
     def _kill(self, t_s: float, reason: str) -> None:
         self.killed = True
         self._do_disarm(t_s, reason)
+
+    def _terminate(self, t_s: float, reason: str) -> None:
+        """Flight termination: motors off at once and the TERMINATION state latched until a reboot
+        (PX4: nav_state TERMINATION sets actuator lockdown and force_failsafe; docs: "permanent until
+        after reboot")."""
+        self.terminated = True
+        self.user_intention = NavState.TERMINATION
+        self._text(0, "Flight termination active")
+        self._kill(t_s, reason)
 
     def _start_failsafe(self, t_s: float, text: str) -> None:
         self.failsafe = True
@@ -995,7 +1054,7 @@ class Autopilot:
                     return
                 if act == 6:
                     self._text(2, "Failsafe: flight termination (offboard loss)")
-                    self._kill(t_s, "failsafe")
+                    self._terminate(t_s, "failsafe")
                     return
                 self._text(4, "Failsafe: landing (offboard loss)")
                 self._enter(t_s, NavState.AUTO_LAND)

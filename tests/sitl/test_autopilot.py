@@ -409,7 +409,10 @@ def test_thrust_is_clipped_to_unit_range():
         (MAV_CMD.GET_HOME_POSITION, (), MAV_RESULT.ACCEPTED, MessageRequest(242)),
         (MAV_CMD.DO_FLIGHTTERMINATION, (1,), MAV_RESULT.DENIED, None),  # disarmed: nothing to terminate
         (31000, (), MAV_RESULT.UNSUPPORTED, None),
-        (246, (1,), MAV_RESULT.UNSUPPORTED, None),
+        (MAV_CMD.DO_FLIGHTTERMINATION, (0,), MAV_RESULT.DENIED, None),
+        (MAV_CMD.PREFLIGHT_REBOOT_SHUTDOWN, (1,), MAV_RESULT.ACCEPTED, None),  # disarmed: reboots
+        (MAV_CMD.PREFLIGHT_REBOOT_SHUTDOWN, (0,), MAV_RESULT.ACCEPTED, None),  # nothing for the autopilot
+        (MAV_CMD.PREFLIGHT_REBOOT_SHUTDOWN, (2,), MAV_RESULT.DENIED, None),  # no shutdown in SITL
     ],
 )
 def test_every_command_is_acknowledged(command, params, result, output):
@@ -423,6 +426,66 @@ def test_every_command_is_acknowledged(command, params, result, output):
     assert sum(1 for o in out if o is ack or (hasattr(o, "result") and o.command == int(command))) == 1
     if output is not None:
         assert output in out
+
+
+# --- flight termination and reboot ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("param1,result", [(1, MAV_RESULT.ACCEPTED), (2, MAV_RESULT.ACCEPTED), (0, MAV_RESULT.DENIED),
+                                           (0.5, MAV_RESULT.DENIED), (-1, MAV_RESULT.DENIED), (math.nan, MAV_RESULT.DENIED)])
+def test_flight_termination_result_codes(param1, result):
+    """GIVEN an armed vehicle in flight WHEN DO_FLIGHTTERMINATION THEN param1 > 0.5 is ACCEPTED and stops the
+    motors; anything else is DENIED and changes nothing (PX4's Commander::handle_command)."""
+    ap, f = offboard_flying()
+    assert cmd(ap, f.t, MAV_CMD.DO_FLIGHTTERMINATION, param1) == result
+    if result == MAV_RESULT.ACCEPTED:
+        assert ap.terminated and not ap.armed
+        assert f.run(DT, stream=True) == IdleDemand(armed=False)
+    else:
+        assert not ap.terminated and ap.armed and ap.nav_state is NavState.OFFBOARD
+
+
+def test_termination_latches_until_reboot():
+    """GIVEN a terminated vehicle WHEN arm THEN TEMPORARILY_REJECTED with a critical STATUSTEXT, mode changes
+    refused, HEARTBEAT in TERMINATION with system_status MAV_STATE_FLIGHT_TERMINATION (8); WHEN reboot while
+    armed THEN DENIED; WHEN reboot (param1 1) THEN ACCEPTED, a fresh boot: standby, POSCTL, home where the
+    vehicle lies, and arming accepted again."""
+    ap, f = offboard_flying()
+    assert cmd(ap, f.t, MAV_CMD.DO_FLIGHTTERMINATION, 1) == MAV_RESULT.ACCEPTED
+    f.ground()
+    f.z = 0.0
+    f.run(3.0)
+    assert ap.nav_state is NavState.TERMINATION and ap.custom_mode == 10 << 16
+    assert ap.system_status == 8 and not ap.prearm_ok(f.t)
+    ap.drain()
+    assert cmd(ap, f.t, MAV_CMD.COMPONENT_ARM_DISARM, 1) == MAV_RESULT.TEMPORARILY_REJECTED
+    assert any(isinstance(o, StatusText) and o.severity <= 2 and "terminat" in o.text for o in ap.drain())
+    assert cmd(ap, f.t, MAV_CMD.COMPONENT_ARM_DISARM, 1, 21196) == MAV_RESULT.TEMPORARILY_REJECTED
+    assert cmd(ap, f.t, MAV_CMD.DO_SET_MODE, 1, 4, 3) == MAV_RESULT.TEMPORARILY_REJECTED
+    assert not ap.armed and ap.nav_state is NavState.TERMINATION
+    f.run(1.0)
+    ap.update(f.t, np.array([3.0, 4.0, 0.0]), np.zeros(3), 0.0, True)
+    assert cmd(ap, f.t, MAV_CMD.PREFLIGHT_REBOOT_SHUTDOWN, 1) == MAV_RESULT.ACCEPTED
+    assert not ap.terminated and ap.system_status == 3 and ap.nav_state is NavState.POSCTL
+    assert ap.home_enu_m == pytest.approx([3.0, 4.0, 0.0])
+    assert cmd(ap, f.t, MAV_CMD.COMPONENT_ARM_DISARM, 1) == MAV_RESULT.ACCEPTED
+
+
+def test_reboot_denied_while_armed():
+    """GIVEN an armed vehicle WHEN PREFLIGHT_REBOOT_SHUTDOWN(1) THEN DENIED and it stays armed."""
+    ap = make()
+    assert cmd(ap, 0.0, MAV_CMD.COMPONENT_ARM_DISARM, 1) == MAV_RESULT.ACCEPTED
+    assert cmd(ap, 0.0, MAV_CMD.PREFLIGHT_REBOOT_SHUTDOWN, 1) == MAV_RESULT.DENIED
+    assert ap.armed
+
+
+def test_offboard_loss_terminate_action_latches():
+    """GIVEN COM_OBL_RC_ACT 6 (Terminate) WHEN offboard setpoints stop for COM_OF_LOSS_T + COM_FAIL_ACT_T
+    THEN the vehicle is terminated (latched, system_status 8) and arming is refused until a reboot."""
+    ap, f = offboard_flying(COM_OBL_RC_ACT=6, COM_FAIL_ACT_T=1.0)
+    f.run(3.0)
+    assert ap.terminated and not ap.armed and ap.system_status == 8
+    assert cmd(ap, f.t, MAV_CMD.COMPONENT_ARM_DISARM, 1) == MAV_RESULT.TEMPORARILY_REJECTED
 
 
 def test_takeoff_altitude_is_amsl():
