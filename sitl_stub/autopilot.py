@@ -791,11 +791,17 @@ class Autopilot:
         if c == MAV_CMD.DO_SET_MODE:
             return self._set_mode_command(t_s, p)
         if c == MAV_CMD.NAV_TAKEOFF:
+            # navigator (Navigator::run, Takeoff::set_takeoff_position, v1.15/v1.16): param7 is AMSL whatever
+            # COMMAND_INT's frame says (the receiver passes z on unchanged); NaN, or below home +
+            # MIS_TAKEOFF_ALT, takes home + MIS_TAKEOFF_ALT; never below the current altitude
             alt_amsl = p[6]
-            if math.isfinite(alt_amsl):
+            min_z = self.home_enu_m[2] + self.params.MIS_TAKEOFF_ALT
+            if math.isfinite(alt_amsl) and alt_amsl - self.params.origin_alt_m >= min_z:
                 target_z = alt_amsl - self.params.origin_alt_m
             else:
-                target_z = self.home_enu_m[2] + self.params.MIS_TAKEOFF_ALT
+                target_z = min_z
+                self._text(6, "Using minimum takeoff altitude: %.2f m" % self.params.MIS_TAKEOFF_ALT)
+            target_z = max(target_z, float(self._position_enu_m[2]))
             if not self._change_intention(t_s, NavState.AUTO_TAKEOFF):
                 return MAV_RESULT.TEMPORARILY_REJECTED
             self._takeoff_target_z_m = float(target_z)

@@ -497,6 +497,18 @@ def test_takeoff_altitude_is_amsl():
     assert d.position_enu_m[2] == pytest.approx(3.0)
 
 
+@pytest.mark.parametrize("alt_amsl,expected_z", [(491.0, 3.0), (489.0, 2.5), (5.0, 2.5), (math.nan, 2.5)])
+def test_takeoff_altitude_is_raised_to_the_minimum(alt_amsl, expected_z):
+    """GIVEN home at 488 m AMSL and MIS_TAKEOFF_ALT 2.5 WHEN NAV_TAKEOFF to an AMSL altitude below home + 2.5 m
+    (e.g. a relative altitude sent in a COMMAND_INT with GLOBAL_RELATIVE_ALT, which PX4 v1.16 reads as AMSL)
+    or NaN THEN the target is home + MIS_TAKEOFF_ALT (PX4's "Using minimum takeoff altitude")."""
+    ap = make(origin_alt_m=488.0, MIS_TAKEOFF_ALT=2.5)
+    cmd(ap, 0.0, MAV_CMD.COMPONENT_ARM_DISARM, 1)
+    assert cmd(ap, 0.0, MAV_CMD.NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, alt_amsl) == MAV_RESULT.ACCEPTED
+    d = ap.update(0.01, np.zeros(3), np.zeros(3), 0.0, True)
+    assert d.position_enu_m[2] == pytest.approx(expected_z)
+
+
 # --- vision odometry ---------------------------------------------------------------------------
 
 
