@@ -37,6 +37,7 @@ from offboard.config import Table, VehicleParams
 from offboard.control.se3 import attitude_moments
 from offboard.types import VehicleState
 from sitl_stub.autopilot import AttitudeDemand, IdleDemand, PositionDemand, RateDemand
+from sitl_stub.physics import _L_J, _L_KR, _L_KW, _L_OD, _L_RD, _L_SIZE, _L_THRUST
 
 __all__ = [
     "InnerLoopParams",
@@ -177,6 +178,13 @@ class InnerLoop:
         self._J9 = tuple(float(x) for x in np.asarray(vehicle.inertia_kg_m2, dtype=float).reshape(-1))
         self._k_R3 = tuple(float(x) for x in self.k_R)
         self._k_Omega3 = tuple(float(x) for x in self.k_Omega)
+        # the input of the compiled step (sitl_stub.physics._vehicle_step, mode 2): R_d, Omega_d, thrust, then
+        # the constants J, k_R, k_Omega; the demand's part is written once per demand
+        self._kernel_input = np.zeros(_L_SIZE)
+        self._kernel_input[_L_J : _L_J + 9] = self._J9
+        self._kernel_input[_L_KR : _L_KR + 3] = self._k_R3
+        self._kernel_input[_L_KW : _L_KW + 3] = self._k_Omega3
+        self._kernel_demand: AttitudeDemand | None = None
 
     @property
     def last_attitude_q_enu_flu(self) -> np.ndarray:
@@ -253,6 +261,29 @@ class InnerLoop:
         self._attitude_R_d = np.array(r9).reshape(3, 3)
         self._attitude_omega_d = np.asarray(demand.body_rate_ff_flu_rad_s, dtype=float)
         self._attitude_omega_d3 = tuple(self._attitude_omega_d.tolist())
+
+    def kernel_input(self, demand) -> np.ndarray | None:
+        """For an :class:`AttitudeDemand` under the se3 law, the bookkeeping of :meth:`wrench_floats` (the
+        position loop's integrator reset, the targets for ATTITUDE_TARGET) and the array that
+        :meth:`sitl_stub.physics.Quadrotor.step_attitude` computes the same eq. (59) from, in the compiled
+        step; ``None`` for every other demand and law (the caller takes :meth:`wrench_floats`)."""
+        if type(demand) is not AttitudeDemand or not self._se3_floats:
+            return None
+        vi = self._vel_integral
+        if vi[0] or vi[1] or vi[2]:
+            vi[:] = 0.0
+        if demand is not self._attitude_demand:
+            self._take_attitude_demand(demand)
+        self._last_R_d = self._attitude_R_d
+        self.last_body_rate_flu_rad_s = self._attitude_omega_d
+        self.last_thrust_n = demand.thrust_n
+        L = self._kernel_input
+        if demand is not self._kernel_demand:
+            self._kernel_demand = demand
+            L[_L_RD : _L_RD + 9] = self._attitude_R_d9
+            L[_L_OD : _L_OD + 3] = self._attitude_omega_d3
+            L[_L_THRUST] = demand.thrust_n
+        return L
 
     def wrench_floats(self, dt_s: float, t_s: float, x, demand) -> tuple[float, tuple[float, float, float]] | None:
         """:meth:`wrench` with the state as 13 plain floats, the simulator's per-step path.

@@ -59,12 +59,18 @@ surfaces; wind; blade flapping moments; motor saturation dynamics beyond the lim
 Everything here is pure and deterministic: no clock, no I/O; randomness (optional
 force/torque disturbances) comes from a generator seeded by ``PhysicsOptions.seed``.
 
-The hot loop uses plain Python floats: for 3-vectors and quaternions that is about ten
-times faster than numpy in CPython (measured in :mod:`sitl_stub.bench_physics`). The
-rigid-body step (rotor terms, RK4, renormalization: :func:`_rigid_step`) and the drag are
-compiled with numba, bit-identical to the Python functions they are built from (the
-pendulum and a full inertia matrix take the Python path); the first run after a change
-compiles them (~2 s, cached in ``__pycache__``).
+The Python reference uses plain Python floats: for 3-vectors and quaternions that is about
+ten times faster than numpy in CPython (measured in :mod:`sitl_stub.bench_physics`). The
+common step is one compiled call (numba, :func:`_vehicle_step` on the flat float64 array
+``Quadrotor._x``): allocator, rotor clip and lag, ground effect over a floor, drag and its
+extrapolation, the rigid-body step (:func:`_rigid_step`), battery, and for the simulator's
+offboard flight the se3 attitude law of the inner loop (:meth:`Quadrotor.step_attitude`),
+bit-identical to the Python methods it stands for (tested step by step). The rare cases
+stay in Python: landed, contact events (the kernel flags the steps that come near a
+surface), the grasp check near the target, ground effect over platforms (coefficients
+passed in), the pendulum payload and a full inertia matrix. Python code that reads the
+state fields brings them back from the array first (:func:`_synced`). The first run after a
+change compiles the kernels (a few seconds, cached in ``__pycache__``).
 
 Commands that vary within a step: :meth:`Quadrotor.step` also takes a function of
 time, sampled at the RK4 stage times, so a smooth open-loop input (e.g. the flatness
@@ -363,7 +369,7 @@ class Allocator:
         u1 = float(thrust_n)
         u2, u3, u4 = float(u2), float(u3), float(u4)
         w_max = self._w_max if rotor_speed_max_rad_s is None else float(rotor_speed_max_rad_s)
-        lo, hi = self._w_min**2, w_max**2
+        lo, hi = self._w_min * self._w_min, w_max * w_max  # products, as the compiled allocator
         # Fast path: the whole wrench is reachable, so nothing needs to give (written out per rotor:
         # zip and comprehensions cost more than the 16 multiply-adds here).
         a1 = u1 * t1 + u2 * r1 + u3 * p1 + u4 * y1
@@ -848,6 +854,386 @@ _GE_CUTOFF_RADII = 25.0
 
 
 # --------------------------------------------------------------------------------------
+# The whole per-step vehicle update, compiled (the common case of Quadrotor.step_wrench / step)
+#
+# Layout of the flat state array ``Quadrotor._x`` (float64) that the kernel updates in place:
+_X_S = 0  # 13: the rigid-body state (CoM), as Quadrotor._s
+_X_W = 13  # 4: rotor speeds, rad/s
+_X_D = 17  # 6: drag of the previous step (force ENU, torque FLU), and at _X_DH its step, s (0: none)
+_X_DH = 23
+_X_SOC = 24  # state of charge; then terminal voltage, current, top rotor speed
+_X_V = 25
+_X_I = 26
+_X_WMAX = 27
+_X_OCV = 28  # 4: the open-circuit-voltage segment (soc_lo, soc_hi, v0, slope)
+_X_S0 = 32  # 13: the state at the step's start, 4 thrust coefficients, 6 external terms: for the
+_X_KFS = 45  # contact and grasp checks, which stay in Python
+_X_EXT = 49
+_X_SIZE = 55
+# Layout of the constants ``Quadrotor._k`` (float64), packed by Quadrotor._rebuild:
+_K_PR = 0  # 12: _Pr
+_K_PD = 12  # 28: _Pd (the two switches as 1.0 / 0.0)
+_K_P = 40  # 20: _P
+_K_KF = 60
+_K_GE_ON = 61
+_K_H_MIN = 62
+_K_Q4 = 63
+_K_HUBS = 64  # 12: hub positions relative to the CoM, FLU
+_K_FLOOR = 76
+_K_GE_TOP = 77
+_K_GE_FAR = 78
+_K_DRAG_ON = 79
+_K_LAG_ON = 80
+_K_TAU = 81
+_K_W_MIN = 82
+_K_W_MAX = 83
+_K_COLS = 84  # 16: the allocator's inverse-mixer columns (thrust, roll, pitch, yaw; 4 rotors each)
+_K_HEADROOM = 100
+_K_BAT_ON = 101
+_K_P_COEF = 102
+_K_AVIONICS = 103
+_K_R_INT = 104
+_K_CELLS = 105
+_K_CAP = 106
+_K_V_REF = 107
+_K_LIPO_SOC = 108  # 9
+_K_LIPO_V = 117  # 9
+_K_CONTACT_FAR_Z = 126
+_K_GRASP_ON = 127  # a grasp target to check: its centre (3) and the reach of the cheap reject
+_K_GRASP_C = 128
+_K_GRASP_REACH = 131
+_K_SIZE = 132
+# Layout of the per-step inputs from Python ``Quadrotor._u`` (float64), besides the command and the step:
+_U_EXT = 0  # 6: the random disturbance (force ENU, torque FLU) when _U_NOISE is 1
+_U_NOISE = 6
+_U_KFS = 7  # 4: thrust coefficients computed in Python (platforms in the world), when _U_KFS_GIVEN is 1
+_U_KFS_GIVEN = 11
+_U_SIZE = 12
+# Layout of the inner loop's input (``InnerLoop.kernel_input``): R_d (9, row-major), Omega_d (3, FLU), thrust (N),
+# J (9), k_R (3), k_Omega (3)
+_L_RD = 0
+_L_OD = 9
+_L_THRUST = 12
+_L_J = 13
+_L_KR = 22
+_L_KW = 25
+_L_SIZE = 28
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _alloc_gain(v1, v2, v3, v4, a1, a2, a3, a4, lo, hi):
+    """:meth:`Allocator._gain` written out (the same comparisons and arithmetic, rotor by rotor)."""
+    k_min = 0.0
+    k_max = 0.0
+    for v, a in ((v1, a1), (v2, a2), (v3, a3), (v4, a4)):
+        if abs(v) < 1e-30:
+            continue
+        if a < lo:
+            k = (lo - a) / v
+            if k < k_min:  # min(k_min, k)
+                k_min = k
+            if k > k_max:  # max(k_max, k)
+                k_max = k
+        if a > hi:
+            k = (hi - a) / v
+            if k < k_min:
+                k_min = k
+            if k > k_max:
+                k_max = k
+    return k_min + k_max
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _alloc_desaturate(a1, a2, a3, a4, v1, v2, v3, v4, lo, hi, reduce_only):
+    """:meth:`Allocator._desaturate` written out."""
+    k = _alloc_gain(v1, v2, v3, v4, a1, a2, a3, a4, lo, hi)
+    if reduce_only and k > 0.0:
+        k = 0.0
+    a1, a2, a3, a4 = a1 + k * v1, a2 + k * v2, a3 + k * v3, a4 + k * v4
+    k = _alloc_gain(v1, v2, v3, v4, a1, a2, a3, a4, lo, hi)
+    if reduce_only and k > 0.0:
+        k = 0.0
+    return a1 + 0.5 * k * v1, a2 + 0.5 * k * v2, a3 + 0.5 * k * v3, a4 + 0.5 * k * v4
+
+
+@numba.njit(cache=True, nogil=True)
+def _allocate_compiled(K, u1, u2, u3, u4, w_max):
+    """:meth:`Allocator.allocate_list` on the constants of ``K``, compiled (bit-identical, tested)."""
+    c = _K_COLS
+    t1, t2, t3, t4 = K[c], K[c + 1], K[c + 2], K[c + 3]
+    r1, r2, r3, r4 = K[c + 4], K[c + 5], K[c + 6], K[c + 7]
+    p1, p2, p3, p4 = K[c + 8], K[c + 9], K[c + 10], K[c + 11]
+    y1, y2, y3, y4 = K[c + 12], K[c + 13], K[c + 14], K[c + 15]
+    w_min = K[_K_W_MIN]
+    lo = w_min * w_min
+    hi = w_max * w_max
+    a1 = u1 * t1 + u2 * r1 + u3 * p1 + u4 * y1
+    a2 = u1 * t2 + u2 * r2 + u3 * p2 + u4 * y2
+    a3 = u1 * t3 + u2 * r3 + u3 * p3 + u4 * y3
+    a4 = u1 * t4 + u2 * r4 + u3 * p4 + u4 * y4
+    if lo <= a1 <= hi and lo <= a2 <= hi and lo <= a3 <= hi and lo <= a4 <= hi:
+        return math.sqrt(a1), math.sqrt(a2), math.sqrt(a3), math.sqrt(a4)
+    a1 = u1 * t1 + u2 * r1 + u3 * p1
+    a2 = u1 * t2 + u2 * r2 + u3 * p2
+    a3 = u1 * t3 + u2 * r3 + u3 * p3
+    a4 = u1 * t4 + u2 * r4 + u3 * p4
+    a1, a2, a3, a4 = _alloc_desaturate(a1, a2, a3, a4, t1, t2, t3, t4, lo, hi, False)
+    a1, a2, a3, a4 = _alloc_desaturate(a1, a2, a3, a4, r1, r2, r3, r4, lo, hi, False)
+    a1, a2, a3, a4 = _alloc_desaturate(a1, a2, a3, a4, p1, p2, p3, p4, lo, hi, False)
+    a1, a2, a3, a4 = a1 + u4 * y1, a2 + u4 * y2, a3 + u4 * y3, a4 + u4 * y4
+    a1, a2, a3, a4 = _alloc_desaturate(a1, a2, a3, a4, y1, y2, y3, y4, lo, hi + (hi - lo) * K[_K_HEADROOM], False)
+    a1, a2, a3, a4 = _alloc_desaturate(a1, a2, a3, a4, t1, t2, t3, t4, lo, hi, True)
+    return (
+        math.sqrt(lo if a1 < lo else (hi if a1 > hi else a1)),
+        math.sqrt(lo if a2 < lo else (hi if a2 > hi else a2)),
+        math.sqrt(lo if a3 < lo else (hi if a3 > hi else a3)),
+        math.sqrt(lo if a4 < lo else (hi if a4 > hi else a4)),
+    )
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _se3_moments(X, L):
+    """:meth:`sitl_stub.attitude_loop.InnerLoop.wrench_floats`' eq. (59) on the state in ``X`` and the
+    demand and gains in ``L`` (the same arithmetic in the same order)."""
+    qw, qx, qy, qz = X[6], X[7], X[8], X[9]
+    w1, w2, w3 = X[10], X[11], X[12]
+    xx, yy, zz = qx * qx, qy * qy, qz * qz
+    xy, xz, yz = qx * qy, qx * qz, qy * qz
+    wx, wy, wz = qw * qx, qw * qy, qw * qz
+    a00, a01, a02 = 1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)
+    a10, a11, a12 = 2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)
+    a20, a21, a22 = 2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)
+    d00, d01, d02, d10, d11, d12, d20, d21, d22 = L[0], L[1], L[2], L[3], L[4], L[5], L[6], L[7], L[8]
+    o1, o2, o3 = L[_L_OD], L[_L_OD + 1], L[_L_OD + 2]
+    j = _L_J
+    j00, j01, j02, j10, j11, j12, j20, j21, j22 = L[j], L[j + 1], L[j + 2], L[j + 3], L[j + 4], L[j + 5], L[j + 6], L[j + 7], L[j + 8]
+    kr1, kr2, kr3 = L[_L_KR], L[_L_KR + 1], L[_L_KR + 2]
+    kw1, kw2, kw3 = L[_L_KW], L[_L_KW + 1], L[_L_KW + 2]
+    e00 = d00 * a00 + d10 * a10 + d20 * a20
+    e01 = d00 * a01 + d10 * a11 + d20 * a21
+    e02 = d00 * a02 + d10 * a12 + d20 * a22
+    e10 = d01 * a00 + d11 * a10 + d21 * a20
+    e11 = d01 * a01 + d11 * a11 + d21 * a21
+    e12 = d01 * a02 + d11 * a12 + d21 * a22
+    e20 = d02 * a00 + d12 * a10 + d22 * a20
+    e21 = d02 * a01 + d12 * a11 + d22 * a21
+    e22 = d02 * a02 + d12 * a12 + d22 * a22
+    er1 = 0.5 * (e21 - e12)
+    er2 = 0.5 * (e02 - e20)
+    er3 = 0.5 * (e10 - e01)
+    v1 = e00 * o1 + e10 * o2 + e20 * o3
+    v2 = e01 * o1 + e11 * o2 + e21 * o3
+    v3 = e02 * o1 + e12 * o2 + e22 * o3
+    ew1, ew2, ew3 = w1 - v1, w2 - v2, w3 - v3
+    jw1 = j00 * w1 + j01 * w2 + j02 * w3
+    jw2 = j10 * w1 + j11 * w2 + j12 * w3
+    jw3 = j20 * w1 + j21 * w2 + j22 * w3
+    g1 = w2 * jw3 - w3 * jw2
+    g2 = w3 * jw1 - w1 * jw3
+    g3 = w1 * jw2 - w2 * jw1
+    h1 = w2 * v3 - w3 * v2
+    h2 = w3 * v1 - w1 * v3
+    h3 = w1 * v2 - w2 * v1
+    return (
+        -kr1 * er1 - kw1 * ew1 + g1 - (j00 * h1 + j01 * h2 + j02 * h3),
+        -kr2 * er2 - kw2 * ew2 + g2 - (j10 * h1 + j11 * h2 + j12 * h3),
+        -kr3 * er3 - kw3 * ew3 + g3 - (j20 * h1 + j21 * h2 + j22 * h3),
+    )
+
+
+@numba.njit(cache=True, nogil=True)
+def _vehicle_step(X, K, U, L, mode, a, b, c, d, h):
+    """One physics step of :meth:`Quadrotor._substep`'s common case on the flat arrays, compiled.
+
+    The case: no pendulum, a diagonal inertia, not landed, not in contact at the start, an array command
+    (``mode`` 0: rotor speeds ``a, b, c, d``), a wrench to allocate (1: thrust ``a``, moments ``b, c, d``;
+    :meth:`Allocator.allocate_list`) or the se3 attitude law
+    of the inner loop (2, eq. 59 on ``L``, :meth:`~sitl_stub.attitude_loop.InnerLoop.wrench_floats`),
+    then the rotor clip and lag, the ground effect over a floor (or coefficients given in ``U``), the drag
+    and its extrapolation, :func:`_rigid_step` and the battery, the arithmetic of the Python methods in
+    their order (bit-identical, ``tests/sitl/test_physics.py``). ``X`` is updated in place.
+
+    Returns 0, or -1 when the rotor command is not finite (nothing changed: the Python path raises),
+    else flags for the Python checks that follow: 1 the contact check (the CoM came down to the height
+    where a surface may be near), 2 the grasp check (near the target), 4 the grasp's cheap reject held
+    (``_inside_capture`` goes False).
+    """
+    w_max = X[_X_WMAX]
+    if mode == 0:
+        c1, c2, c3, c4 = a, b, c, d
+    else:
+        if mode == 2:
+            m1, m2, m3 = _se3_moments(X, L)
+            u1 = L[_L_THRUST]
+        else:
+            u1, m1, m2, m3 = a, b, c, d
+        c1, c2, c3, c4 = _allocate_compiled(K, u1, m1, m2, m3, w_max)
+    if not math.isfinite(c1 + c2 + c3 + c4):
+        return -1
+    lo = K[_K_W_MIN]
+    hi = w_max
+    m1 = 0.0 if c1 <= 0.0 else (lo if c1 < lo else (hi if c1 > hi else c1))
+    m2 = 0.0 if c2 <= 0.0 else (lo if c2 < lo else (hi if c2 > hi else c2))
+    m3 = 0.0 if c3 <= 0.0 else (lo if c3 < lo else (hi if c3 > hi else c3))
+    m4 = 0.0 if c4 <= 0.0 else (lo if c4 < lo else (hi if c4 > hi else c4))
+    if K[_K_LAG_ON] != 0.0:
+        e1 = math.exp(-0.5 * h / K[_K_TAU])
+        e2 = e1 * e1
+        w1, w2, w3, w4 = X[_X_W], X[_X_W + 1], X[_X_W + 2], X[_X_W + 3]
+        wa = (w1, w2, w3, w4)
+        wb = (m1 + (w1 - m1) * e1, m2 + (w2 - m2) * e1, m3 + (w3 - m3) * e1, m4 + (w4 - m4) * e1)
+        wc = (m1 + (w1 - m1) * e2, m2 + (w2 - m2) * e2, m3 + (w3 - m3) * e2, m4 + (w4 - m4) * e2)
+    else:
+        wa = wb = wc = (m1, m2, m3, m4)
+    s0 = (X[0], X[1], X[2], X[3], X[4], X[5], X[6], X[7], X[8], X[9], X[10], X[11], X[12])
+    # thrust coefficients (Quadrotor._thrust_coefficients)
+    kf = K[_K_KF]
+    kfs = (kf, kf, kf, kf)
+    if U[_U_KFS_GIVEN] != 0.0:
+        kfs = (U[_U_KFS], U[_U_KFS + 1], U[_U_KFS + 2], U[_U_KFS + 3])
+    elif K[_K_GE_ON] != 0.0 and not s0[2] - K[_K_GE_TOP] > K[_K_GE_FAR]:
+        qw, qx, qy, qz = s0[6], s0[7], s0[8], s0[9]
+        h_min = K[_K_H_MIN]
+        q4 = K[_K_Q4]
+        r20 = 2.0 * (qx * qz - qw * qy)
+        r21 = 2.0 * (qy * qz + qw * qx)
+        r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
+        floor = K[_K_FLOOR]
+        pz = s0[2]
+        b = _K_HUBS
+        h1 = pz + r20 * K[b] + r21 * K[b + 1] + r22 * K[b + 2] - floor
+        h2 = pz + r20 * K[b + 3] + r21 * K[b + 4] + r22 * K[b + 5] - floor
+        h3 = pz + r20 * K[b + 6] + r21 * K[b + 7] + r22 * K[b + 8] - floor
+        h4 = pz + r20 * K[b + 9] + r21 * K[b + 10] + r22 * K[b + 11] - floor
+        a1 = q4 / (h1 if h1 > h_min else h_min)
+        a2 = q4 / (h2 if h2 > h_min else h_min)
+        a3 = q4 / (h3 if h3 > h_min else h_min)
+        a4 = q4 / (h4 if h4 > h_min else h_min)
+        kfs = (kf / (1.0 - a1 * a1), kf / (1.0 - a2 * a2), kf / (1.0 - a3 * a3), kf / (1.0 - a4 * a4))
+    # external force and torque: disturbance, drag (extrapolated to the step's middle)
+    noise = U[_U_NOISE] != 0.0
+    ext = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    if noise:
+        ext = (U[_U_EXT], U[_U_EXT + 1], U[_U_EXT + 2], U[_U_EXT + 3], U[_U_EXT + 4], U[_U_EXT + 5])
+    if K[_K_DRAG_ON] != 0.0:
+        p = _K_PD
+        Pd = (
+            K[p], K[p + 1], K[p + 2], K[p + 3], K[p + 4], K[p + 5], K[p + 6], K[p + 7], K[p + 8],
+            K[p + 9], K[p + 10], K[p + 11], K[p + 12], K[p + 13], K[p + 14], K[p + 15], K[p + 16],
+            K[p + 17], K[p + 18], K[p + 19], K[p + 20], K[p + 21], K[p + 22], K[p + 23], K[p + 24],
+            K[p + 25], K[p + 26] != 0.0, K[p + 27] != 0.0,
+        )  # fmt: skip
+        d0, d1, d2, d3, d4, d5 = _drag_compiled(s0, wa, Pd)
+        prev_h = X[_X_DH]
+        if prev_h > 0.0:
+            c = 0.5 * h / prev_h
+            q = _X_D
+            e0 = d0 + c * (d0 - X[q])
+            e1_ = d1 + c * (d1 - X[q + 1])
+            e2_ = d2 + c * (d2 - X[q + 2])
+            e3 = d3 + c * (d3 - X[q + 3])
+            e4 = d4 + c * (d4 - X[q + 4])
+            e5 = d5 + c * (d5 - X[q + 5])
+        else:
+            e0, e1_, e2_, e3, e4, e5 = d0, d1, d2, d3, d4, d5
+        X[_X_D], X[_X_D + 1], X[_X_D + 2], X[_X_D + 3], X[_X_D + 4], X[_X_D + 5] = d0, d1, d2, d3, d4, d5
+        X[_X_DH] = h
+        if noise:
+            ext = (ext[0] + e0, ext[1] + e1_, ext[2] + e2_, ext[3] + e3, ext[4] + e4, ext[5] + e5)
+        else:
+            ext = (e0, e1_, e2_, e3, e4, e5)
+    Pr = (K[0], K[1], K[2], K[3], K[4], K[5], K[6], K[7], K[8], K[9], K[10], K[11])
+    p = _K_P
+    P = (
+        K[p], K[p + 1], K[p + 2], K[p + 3], K[p + 4], K[p + 5], K[p + 6], K[p + 7], K[p + 8], K[p + 9],
+        K[p + 10], K[p + 11], K[p + 12], K[p + 13], K[p + 14], K[p + 15], K[p + 16], K[p + 17], K[p + 18], K[p + 19],
+    )  # fmt: skip
+    s1, _ = _rigid_step(s0, h, wa, wb, wc, kfs, Pr, ext, P)
+    for i in range(13):
+        X[_X_S0 + i] = s0[i]
+        X[i] = s1[i]
+    for i in range(4):
+        X[_X_W + i] = wc[i]
+        X[_X_KFS + i] = kfs[i]
+    for i in range(6):
+        X[_X_EXT + i] = ext[i]
+    flags = 0
+    if s1[2] <= K[_K_CONTACT_FAR_Z]:
+        flags |= 1
+    if K[_K_GRASP_ON] != 0.0:
+        # the cheap reject of Quadrotor._check_grasp, taken only where it surely holds (math.dist there is
+        # computed more carefully than here): anything closer goes to the Python check
+        g = _K_GRASP_C
+        step_len = math.sqrt((s1[0] - s0[0]) ** 2 + (s1[1] - s0[1]) ** 2 + (s1[2] - s0[2]) ** 2)
+        dist = math.sqrt((s1[0] - K[g]) ** 2 + (s1[1] - K[g + 1]) ** 2 + (s1[2] - K[g + 2]) ** 2)
+        if dist > (K[_K_GRASP_REACH] + step_len + 0.1) * (1.0 + 1e-9) + 1e-9:
+            flags |= 4
+        else:
+            flags |= 2
+    _battery_compiled(X, K, wc, h)
+    return flags
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _battery_compiled(X, K, w, h):
+    """:meth:`Quadrotor._update_battery` on ``X`` (the same arithmetic)."""
+    if K[_K_BAT_ON] == 0.0:
+        X[_X_V] = K[_K_V_REF]
+        X[_X_I] = 0.0
+        X[_X_WMAX] = K[_K_W_MAX]
+        return
+    w1, w2, w3, w4 = w
+    p = K[_K_P_COEF] * (w1 * w1 * w1 + w2 * w2 * w2 + w3 * w3 * w3 + w4 * w4 * w4) + K[_K_AVIONICS]
+    soc = X[_X_SOC]
+    o = _X_OCV
+    seg_lo, seg_hi, v0, slope = X[o], X[o + 1], X[o + 2], X[o + 3]
+    if not seg_lo <= soc <= seg_hi:
+        i = -1  # bisect_right(_LIPO_SOC, soc) - 1
+        for j in range(9):
+            if K[_K_LIPO_SOC + j] <= soc:
+                i = j
+        i = min(max(i, 0), 9 - 2)
+        a, b = K[_K_LIPO_SOC + i], K[_K_LIPO_SOC + i + 1]
+        cells = K[_K_CELLS]
+        slope = cells * (K[_K_LIPO_V + i + 1] - K[_K_LIPO_V + i]) / (b - a)
+        v0 = cells * K[_K_LIPO_V + i] - slope * a
+        X[o], X[o + 1], X[o + 2], X[o + 3] = a, b, v0, slope
+    v_oc = v0 + slope * soc
+    disc = v_oc * v_oc - 4.0 * p * K[_K_R_INT]
+    v = 0.5 * (v_oc + math.sqrt(disc)) if disc > 0.0 else 0.5 * v_oc
+    cur = p / v
+    X[_X_V] = v
+    X[_X_I] = cur
+    if h > 0.0:
+        soc -= cur * h / (3.6 * K[_K_CAP])
+        X[_X_SOC] = soc if soc > 0.0 else 0.0
+    ratio = v / K[_K_V_REF]
+    X[_X_WMAX] = K[_K_W_MAX] * (ratio if ratio < 1.0 else 1.0)
+
+
+# --------------------------------------------------------------------------------------
+
+
+def _synced(name: str) -> property:
+    """A field that the compiled step (:func:`_vehicle_step`) keeps in ``Quadrotor._x``: read or written
+    from Python, it is first brought back from the array (which then stops being authoritative)."""
+    key = "_py" + name
+
+    def get(self):
+        if self._xa:
+            self._to_py()
+        return self.__dict__[key]
+
+    def set(self, value):
+        if self._xa:
+            self._to_py()
+        self.__dict__[key] = value
+
+    return property(get, set)
+
+
+#: the inner loop's input for the kernel's modes without the attitude law
+_L_NONE = np.zeros(_L_SIZE)
 
 
 class Quadrotor:
@@ -861,6 +1247,16 @@ class Quadrotor:
             level, heading east (landed).
     """
 
+    # the fields the compiled step updates in self._x (see _vehicle_step; self._xa: the array is authoritative)
+    _s = _synced("_s")
+    _w = _synced("_w")
+    _drag_prev = _synced("_drag_prev")
+    _soc = _synced("_soc")
+    _voltage = _synced("_voltage")
+    _current = _synced("_current")
+    _w_max_eff = _synced("_w_max_eff")
+    _ocv_segment = _synced("_ocv_segment")
+
     def __init__(
         self,
         vehicle: VehicleParams,
@@ -868,6 +1264,9 @@ class Quadrotor:
         options: PhysicsOptions | None = None,
         initial_state: VehicleState | None = None,
     ) -> None:
+        self._xa = False
+        self._x = np.zeros(_X_SIZE)
+        self._u = np.zeros(_U_SIZE)
         if len(vehicle.rotors) != 4:
             raise ValueError("Quadrotor: the model has exactly 4 rotors")
         self.vehicle = vehicle
@@ -909,6 +1308,8 @@ class Quadrotor:
         q = q / n
         p = [float(x) for x in state.position_enu_m]
         v = [float(x) for x in state.velocity_enu_m_s]
+        if self._xa:
+            self._to_py()
         self._t = float(state.t_s)
         self._t_sum = self._t
         self._t_carry = 0.0
@@ -980,6 +1381,9 @@ class Quadrotor:
                 raise ValueError(f"step: expected 4 rotor speeds, got {len(c)}")
             if not math.isfinite(c[0] + c[1] + c[2] + c[3]):
                 raise ValueError(f"step: rotor speed command {c} is not finite")
+            if n == 1 and self._fast_ok(dt_s) and self._fast_step(dt_s, 0, c[0], c[1], c[2], c[3], _L_NONE):
+                self._advance_clock(dt_s)
+                return
         try:
             for _ in range(n):
                 self._substep(h, fn, c)
@@ -988,6 +1392,9 @@ class Quadrotor:
             # last good sub-step, and so does the clock.
             self._t_sum, self._t_carry = self._t, 0.0
             raise
+        self._advance_clock(dt_s)
+
+    def _advance_clock(self, dt_s: float) -> None:
         # Simulated time by compensated (Kahan) summation: no drift over millions of steps.
         # Committed only once the step is taken, so a refused command does not move the clock.
         y = dt_s - self._t_carry
@@ -999,7 +1406,99 @@ class Quadrotor:
     def step_wrench(self, dt_s: float, thrust_n: float, moments_flu_n_m) -> None:
         """Allocate thrust u1 (N) and moments [u2, u3, u4] (N m, FLU) to rotor speeds
         with :class:`Allocator` (present battery limit) and :meth:`step`."""
+        if self._fast_ok(dt_s):
+            m1, m2, m3 = moments_flu_n_m
+            if self._fast_step(dt_s, 1, float(thrust_n), float(m1), float(m2), float(m3), _L_NONE):
+                self._advance_clock(dt_s)
+                return
         self.step(dt_s, self.allocator.allocate_list(thrust_n, moments_flu_n_m, self._w_max_eff))
+
+    def step_attitude(self, dt_s: float, inner_input: np.ndarray) -> bool:
+        """:meth:`step_wrench` with the wrench of the se3 attitude law (eq. 59) on the present state, in one
+        compiled call (:func:`_vehicle_step`); ``inner_input`` from
+        :meth:`sitl_stub.attitude_loop.InnerLoop.kernel_input`. Returns False, having done nothing, when
+        the step is not the compiled case (landed, in contact, pendulum, full inertia, sub-steps, or a
+        wrench that is not finite): the caller then takes the Python path."""
+        if self._fast_ok(dt_s) and self._fast_step(dt_s, 2, 0.0, 0.0, 0.0, 0.0, inner_input):
+            self._advance_clock(dt_s)
+            return True
+        return False
+
+    def _fast_ok(self, dt_s: float) -> bool:
+        """Whether a step of ``dt_s`` is the compiled case (one sub-step, see :func:`_vehicle_step`)."""
+        if not self._fast_static or self._landed or self._in_contact:
+            return False
+        if dt_s == self._fast_dt:
+            return True
+        if dt_s > 0.0 and math.isfinite(dt_s) and math.ceil(dt_s / self.options.max_step_s - 1e-9) <= 1:
+            self._fast_dt = dt_s
+            return True
+        return False
+
+    def _fast_step(self, h: float, mode: int, a: float, b: float, c: float, d: float, inner_input) -> bool:
+        """One step of ``h`` s by :func:`_vehicle_step`, then the Python checks it flags; False if the
+        command was not finite (nothing changed)."""
+        if not self._xa:
+            self._to_x()
+        U = self._u
+        if self._noise_on:
+            U[_U_EXT : _U_EXT + 6] = self._ext()
+        if self._ge_python:
+            U[_U_KFS : _U_KFS + 4] = self._thrust_coefficients(self._x[:13].tolist())
+        r = _vehicle_step(self._x, self._k, U, inner_input, mode, a, b, c, d, h)
+        if r < 0:
+            if self._noise_on:
+                self._noise_i -= 1  # the draw is given back (a refused command draws nothing)
+            return False
+        t0 = self._t
+        self._t = t0 + h
+        if r:
+            x = self._x.tolist()
+            s0 = x[_X_S0 : _X_S0 + 13]
+            if r & 1:
+                kfs = tuple(x[_X_KFS : _X_KFS + 4])
+                self._contact(s0, t0, h, kfs, x[_X_W : _X_W + 4], tuple(x[_X_EXT : _X_EXT + 6]))
+            if self._grasp_check:
+                if r & 3:
+                    self._check_grasp(s0)
+                else:
+                    self._inside_capture = False  # the cheap reject of _check_grasp
+        return True
+
+    def _to_x(self) -> None:
+        """Pack the Python fields into ``self._x`` (which becomes authoritative)."""
+        d = self.__dict__
+        X = self._x
+        X[0:13] = d["_py_s"]
+        X[_X_W : _X_W + 4] = d["_py_w"]
+        dp = d["_py_drag_prev"]
+        if dp is None:
+            X[_X_DH] = 0.0
+        else:
+            X[_X_DH] = dp[0]
+            X[_X_D : _X_D + 6] = dp[1]
+        X[_X_SOC] = d["_py_soc"]
+        X[_X_V] = d["_py_voltage"]
+        X[_X_I] = d["_py_current"]
+        X[_X_WMAX] = d["_py_w_max_eff"]
+        X[_X_OCV : _X_OCV + 4] = d["_py_ocv_segment"]
+        self._xa = True
+
+    def _to_py(self) -> None:
+        """Unpack ``self._x`` into the Python fields (which become authoritative)."""
+        x = self._x.tolist()
+        d = self.__dict__
+        d["_py_s"] = x[0:13]
+        d["_py_w"] = x[_X_W : _X_W + 4]
+        dh = x[_X_DH]
+        d["_py_drag_prev"] = (dh, tuple(x[_X_D : _X_D + 6])) if dh > 0.0 else None
+        d["_py_soc"] = x[_X_SOC]
+        d["_py_voltage"] = x[_X_V]
+        d["_py_current"] = x[_X_I]
+        d["_py_w_max_eff"] = x[_X_WMAX]
+        d["_py_ocv_segment"] = tuple(x[_X_OCV : _X_OCV + 4])
+        self._u_last = (None, None, None)
+        self._xa = False
 
     def allocate(self, thrust_n: float, moments_flu_n_m) -> np.ndarray:
         """Rotor speed commands (rad/s, (4,)) for a wrench, within the present speed limits."""
@@ -1015,7 +1514,7 @@ class Quadrotor:
         """:attr:`state` without the arrays: 13 floats ``(px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz)``
         of the body origin (position ENU m, velocity ENU m/s, attitude FLU -> ENU, body rates FLU rad/s),
         for the simulator's per-step path (the four arrays and the dataclass cost ~5 us)."""
-        s = self._s
+        s = self._x[:13].tolist() if self._xa else self.__dict__["_py_s"]
         cx, cy, cz = self._com_flu
         if not (cx or cy or cz):
             return tuple(s)
@@ -1039,12 +1538,12 @@ class Quadrotor:
     @property
     def rotor_speed_rad_s(self) -> np.ndarray:
         """Present rotor speeds, rad/s, (4,), mixer order."""
-        return np.array(self._w)
+        return self._x[_X_W : _X_W + 4].copy() if self._xa else np.array(self._w)
 
     @property
     def rotor_speed_max_rad_s(self) -> float:
         """Top rotor speed the battery allows now, rad/s."""
-        return self._w_max_eff
+        return float(self._x[_X_WMAX]) if self._xa else self._w_max_eff
 
     @property
     def landed(self) -> bool:
@@ -1107,6 +1606,9 @@ class Quadrotor:
     @property
     def battery(self) -> BatteryState:
         """Voltage, current and remaining charge."""
+        if self._xa:
+            x = self._x
+            return BatteryState(float(x[_X_V]), float(x[_X_I]), float(x[_X_SOC]))
         return BatteryState(self._voltage, self._current, self._soc)
 
     # ---------------------------------------------------------------- internals
@@ -1156,6 +1658,54 @@ class Quadrotor:
             self._pend = (1.0 / self._payload_mass, d[0], d[1], d[2], o.pendulum_damping_n_s_m)
         else:
             self._pend = None
+        self._pack_constants()
+
+    def _pack_constants(self) -> None:
+        """The constants of the compiled step (:func:`_vehicle_step`) in one array, and when it applies."""
+        veh, o, world = self.vehicle, self.options, self.world
+        k = np.zeros(_K_SIZE)
+        k[_K_PR : _K_PR + 12] = self._Pr
+        k[_K_PD : _K_PD + 28] = [float(v) for v in self._Pd]
+        k[_K_P : _K_P + 20] = self._P
+        k[_K_KF] = veh.k_f
+        k[_K_GE_ON] = 1.0 if o.ground_effect and not world.surfaces else 0.0
+        self._ge_python = bool(o.ground_effect and world.surfaces)  # coefficients over platforms: Python's
+        k[_K_H_MIN] = o.ground_effect_min_height_ratio * o.rotor_radius_m
+        k[_K_Q4] = 0.25 * o.rotor_radius_m
+        k[_K_HUBS : _K_HUBS + 12] = [c for hub in self._hubs for c in hub]
+        k[_K_FLOOR] = world.floor_height_m
+        k[_K_GE_TOP] = self._ge_top
+        k[_K_GE_FAR] = self._ge_far
+        k[_K_DRAG_ON] = float(self._drag_on)
+        k[_K_LAG_ON] = float(self._lag_on)
+        k[_K_TAU] = veh.motor_time_constant_s
+        k[_K_W_MIN] = veh.rotor_speed_min_rad_s
+        k[_K_W_MAX] = veh.rotor_speed_max_rad_s
+        k[_K_COLS : _K_COLS + 16] = [x for col in self.allocator._cols for x in col]
+        k[_K_HEADROOM] = self.allocator._headroom
+        k[_K_BAT_ON] = float(o.battery)
+        k[_K_P_COEF] = self._p_coef
+        k[_K_AVIONICS] = o.avionics_power_w
+        k[_K_R_INT] = o.battery_internal_resistance_ohm
+        k[_K_CELLS] = o.battery_cells
+        k[_K_CAP] = o.battery_capacity_mah
+        k[_K_V_REF] = o.battery_reference_voltage_v
+        k[_K_LIPO_SOC : _K_LIPO_SOC + 9] = _LIPO_SOC
+        k[_K_LIPO_V : _K_LIPO_V + 9] = _LIPO_V
+        k[_K_CONTACT_FAR_Z] = self._contact_far_z
+        target = world.grasp_target
+        self._grasp_check = target is not None and not self._payload
+        if self._grasp_check:
+            d = o.gripper_offset_flu_m
+            k[_K_GRASP_ON] = 1.0
+            k[_K_GRASP_C : _K_GRASP_C + 3] = [float(x) for x in target.center_enu_m]
+            k[_K_GRASP_REACH] = math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2) + target.capture_radius_m
+        self._k = k
+        self._u[_U_NOISE] = 1.0 if self._noise_on else 0.0
+        self._u[_U_KFS_GIVEN] = 1.0 if self._ge_python else 0.0
+        # the compiled case: rigid body with a diagonal inertia (the pendulum and a full J stay in Python)
+        self._fast_static = self._pend is None and bool(self._j_diagonal)
+        self._fast_dt = None
 
     def _settle(self) -> None:
         """Landed: stop, keep the heading, level the attitude."""

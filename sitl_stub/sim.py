@@ -502,6 +502,9 @@ class VehicleSim:
         yaw = frames.yaw_from_quat(x[6:10])
         demand = self.autopilot.update(t_s, x[0:3], x[3:6], yaw, quad.landed)
         self._demand = demand
+        inner_input = self.inner.kernel_input(demand)  # offboard attitude + se3: eq. (59) and physics compiled
+        if inner_input is not None and quad.step_attitude(dt_s, inner_input):
+            return
         w = self.inner.wrench_floats(dt_s, t_s, x, demand)
         if w is None:
             quad.step(dt_s, _MOTORS_OFF)

@@ -831,3 +831,126 @@ def test_compiled_rigid_step_is_the_python_step_to_the_last_bit():
         assert list(got) == ref
         assert got_uc == uc
         assert _drag_compiled(tuple(s), wa, quad._Pd) == _drag(s, wa, quad._Pd)
+
+
+def _python_only(quad: Quadrotor) -> Quadrotor:
+    """The same vehicle with the compiled step turned off (every step through the Python methods)."""
+    quad._fast_ok = lambda dt_s: False
+    return quad
+
+
+def _physics_record(quad: Quadrotor) -> tuple:
+    b = quad.battery
+    return (
+        quad.t_s, quad.state_floats(), tuple(quad.rotor_speed_rad_s.tolist()), quad.rotor_speed_max_rad_s,
+        (b.voltage_v, b.current_a, b.remaining), quad.landed, quad.in_contact, quad.payload_attached,
+        len(quad.touchdowns), len(quad.grasp_events),
+    )
+
+
+@pytest.mark.parametrize(
+    "case",
+    ["default", "ideal", "noise_low_battery", "perch", "grasp_rigid", "grasp_pendulum", "no_lag_drag"],
+)
+def test_compiled_vehicle_step_is_the_python_step_to_the_last_bit(case):
+    """GIVEN a vehicle with the compiled per-step update and the same vehicle with it turned off
+    WHEN both fly the same random wrenches (some far beyond the rotors' range, so the allocator desaturates)
+    and rotor commands, climbing, descending to touchdown, taking off again, over a platform or through
+    the grasp target, with disturbances and a battery that runs through several voltage segments
+    THEN after every step the time, the state, rotor speeds, battery, contact and grasp records are
+    identical, bit for bit."""
+    world, opts, start = World(), PhysicsOptions(contact_offset_m=0.08), state([0.0, 0.0, 0.6])
+    if case == "ideal":
+        opts = PhysicsOptions.ideal()
+    elif case == "noise_low_battery":
+        opts = PhysicsOptions(disturbance_force_std_n=0.05, disturbance_torque_std_n_m=0.002, seed=4,
+                              battery_initial_remaining=0.205, battery_capacity_mah=5.0)  # fmt: skip
+    elif case == "perch":
+        world = World(surfaces=(PerchSurface("platform", np.array([0.0, 0.0, 0.3]), np.array([1.0, 1.0])),))
+    elif case.startswith("grasp"):
+        world = World(grasp_target=TARGET)
+        opts = PhysicsOptions(pendulum=case == "grasp_pendulum")
+        start = state(TARGET.center_enu_m + np.array([-0.15, 0.0, 0.1]), [0.3, 0.0, 0.0])
+    elif case == "no_lag_drag":
+        opts = PhysicsOptions(motor_lag=False, rotor_drag=False, body_drag=False)
+    fast = Quadrotor(VEHICLE, world, opts, start)
+    ref = _python_only(Quadrotor(VEHICLE, world, opts, start))
+    rng = np.random.default_rng(hash(case) % 2**32)
+    compiled_steps = 0
+    for i in range(1500):
+        if case.startswith("grasp") and i < 900:
+            u = (fast.mass_kg * G, 0.0, 0.0, 0.0)  # straight through the target
+        elif i % 300 < 120:
+            u = (rng.uniform(0.0, 1.0) * M * G, *rng.normal(0.0, 0.01, 3))  # sink, touch down
+        else:
+            u = (rng.uniform(0.8, 1.6) * M * G, *(rng.normal(0.0, 0.05, 3) * rng.choice([0.1, 1.0, 30.0])))
+        if i % 7 == 3:
+            cmd = np.array(fast.allocate(u[0], u[1:])) * rng.uniform(0.9, 1.1, 4)
+            cmd[rng.integers(4)] *= rng.choice([1.0, 0.0, 3.0])  # a stopped or clipped rotor now and then
+            fast.step(1e-3, cmd)
+            ref.step(1e-3, cmd)
+        else:
+            compiled_steps += fast._fast_ok(1e-3)
+            fast.step_wrench(1e-3, u[0], u[1:])
+            ref.step_wrench(1e-3, u[0], u[1:])
+        assert _physics_record(fast) == _physics_record(ref), f"step {i}"
+    assert compiled_steps > 300  # the compiled path was taken
+    if case == "default":
+        assert len(fast.touchdowns) >= 2  # down and up again, through the contact checks
+    if case.startswith("grasp"):
+        assert fast.payload_attached
+
+
+def test_compiled_allocator_is_allocate_list_to_the_last_bit():
+    """GIVEN random wrenches inside and far outside the rotors' range and random battery limits
+    WHEN allocated by the compiled allocator and by Allocator.allocate_list
+    THEN the rotor speeds are identical, bit for bit."""
+    from sitl_stub.physics import _allocate_compiled
+
+    quad = Quadrotor(VEHICLE, World(), PhysicsOptions())
+    rng = np.random.default_rng(5)
+    for _ in range(2000):
+        u = [rng.uniform(-2.0, 20.0), *(rng.uniform(-0.6, 0.6, 3) * rng.choice([0.001, 0.1, 1.0, 5.0]))]
+        w_max = float(rng.uniform(300.0, VEHICLE.rotor_speed_max_rad_s))
+        expect = quad.allocator.allocate_list(u[0], u[1:], w_max)
+        assert list(_allocate_compiled(quad._k, *[float(x) for x in u], w_max)) == expect
+
+
+def test_compiled_attitude_step_is_the_inner_loop_and_python_step_to_the_last_bit():
+    """GIVEN the se3 inner loop and two vehicles, one with the compiled step turned off
+    WHEN a sequence of offboard attitude demands (new ones every few steps: tilts, feed-forward rates,
+    thrusts from none to far beyond the rotors) is flown by InnerLoop.wrench_floats + step_wrench on one
+    and by InnerLoop.kernel_input + step_attitude (eq. 59 in the compiled step) on the other
+    THEN states, rotor speeds, battery and the inner loop's targets are identical, bit for bit, after every step."""
+    from offboard import frames
+    from sitl_stub.attitude_loop import InnerLoop, InnerLoopParams, PositionLoopParams
+    from sitl_stub.autopilot import AttitudeDemand
+
+    opts = PhysicsOptions(contact_offset_m=0.08)
+    start = state([0.0, 0.0, 1.0])
+    fast, ref = Quadrotor(VEHICLE, World(), opts, start), _python_only(Quadrotor(VEHICLE, World(), opts, start))
+    inner_f = InnerLoop(VEHICLE, InnerLoopParams(), PositionLoopParams())
+    inner_r = InnerLoop(VEHICLE, InnerLoopParams(), PositionLoopParams())
+    rng = np.random.default_rng(21)
+    demand = None
+    taken = 0
+    for i in range(2000):
+        if i % 5 == 0:
+            axis = rng.normal(size=3)
+            q = frames.quat_normalize(np.array([1.0, *(0.15 * axis * rng.choice([0.1, 1.0, 3.0]))]))
+            thrust = float(M * G * rng.choice([0.0, 0.9, 1.0, 1.1, 5.0]))
+            demand = AttitudeDemand(q, rng.normal(0.0, 0.3, 3) * rng.choice([0.0, 1.0]), thrust)
+        x = ref.state_floats()
+        w = inner_r.wrench_floats(1e-3, ref.t_s, x, demand)
+        ref.step_wrench(1e-3, w[0], w[1])
+        L = inner_f.kernel_input(demand)
+        done = fast.step_attitude(1e-3, L)
+        taken += done
+        if not done:
+            w = inner_f.wrench_floats(1e-3, fast.t_s, fast.state_floats(), demand)
+            fast.step_wrench(1e-3, w[0], w[1])
+        assert _physics_record(fast) == _physics_record(ref), f"step {i}"
+        assert inner_f.last_thrust_n == inner_r.last_thrust_n
+        assert np.array_equal(inner_f.last_attitude_q_enu_flu, inner_r.last_attitude_q_enu_flu)
+        assert np.array_equal(inner_f.last_body_rate_flu_rad_s, inner_r.last_body_rate_flu_rad_s)
+    assert taken > 1000
