@@ -25,6 +25,14 @@ Lockstep mode (``--lockstep``), the contract with the app:
   setpoint with the timestamp of the pose it answers (DESIGN.md's tick). A
   MAVLink-only client can echo the ``time_boot_ms`` of the ATTITUDE_QUATERNION
   sent at the sync point (telemetry is sent right after the pose is published).
+* A setpoint answers only ticks it can plausibly answer: ticks captured no later
+  than the simulated time ``a`` at which it arrives (a pose not yet taken cannot be
+  answered: it counts as stamped ``min(time_boot_ms, round(1000 a))``), and only
+  if its ``time_boot_ms`` lies at most one mocap period (``ceil(1000 / rate)`` ms,
+  the mocap's rate, or ``mocap_rate_hz`` without mocap) ahead of ``a``. One
+  stamped further ahead (another clock, a bug) is still applied as a setpoint, but
+  answers no tick and does not make the vehicle streaming, so it cannot release
+  the sync points that follow it.
 * The loop runs the physics step after a sync point only once every
   **streaming** vehicle has answered it, or when ``lockstep_answer_timeout_s`` of
   wall time has passed, which counts as a *missed deadline* for each vehicle
@@ -266,6 +274,25 @@ class VehicleSim:
         self.statustexts: deque[StatusText] = deque(maxlen=1000)  # the latest texts, for tests and tools
         self._demand = None
         self._mocap_next_event_s = getattr(mocap, "next_event_time_s", -math.inf)
+        options = getattr(mocap, "options", None)
+        #: mocap capture period and latency (simulated s): how far ahead of the tick a setpoint may be stamped
+        #: and still answer it (lockstep), and how old the app's vision estimate may be (_check_vision)
+        self.mocap_period_s = 1.0 / options.rate_hz if options is not None else 0.01
+        self.mocap_latency_s = float(options.latency_s) if options is not None else 0.0
+        self.answer_lead_ms = math.ceil(1000.0 * self.mocap_period_s - 1e-9)
+        # the true position at the last steps, for the vision check at the odometry's own time
+        self._truth: deque[tuple[float, float, float, float]] = deque(maxlen=self._truth_steps(1e-3))
+
+    def _truth_steps(self, dt_s: float) -> int:
+        """History length (steps of ``dt_s``) covering the mocap latency, one capture period and a margin."""
+        return max(64, math.ceil((self.mocap_latency_s + self.mocap_period_s + 0.25) / dt_s))
+
+    def set_timing(self, physics_dt_s: float, sync_rate_hz: float | None = None) -> None:
+        """The loop's step and, for a vehicle without mocap, its sync rate (``[sim] mocap_rate_hz``)."""
+        if self.mocap is None and sync_rate_hz is not None:
+            self.mocap_period_s = 1.0 / sync_rate_hz
+            self.answer_lead_ms = math.ceil(1000.0 * self.mocap_period_s - 1e-9)
+        self._truth = deque(self._truth, maxlen=self._truth_steps(physics_dt_s))
 
     # messages ---------------------------------------------------------------------
 
@@ -281,9 +308,15 @@ class VehicleSim:
                         continue
                     sp = decode_attitude_target(msg)
                     ap.handle_attitude_target(t_s, sp)
-                    if ap.last_setpoint is sp:  # else dropped (no offboard signal, e.g. a NaN field): no answer
+                    # else dropped (no offboard signal, e.g. a NaN field): no answer; and one stamped further
+                    # ahead than a mocap period answers no tick either (it still flies: see the contract)
+                    now_ms = time_boot_ms(t_s)
+                    if ap.last_setpoint is sp and sp.time_boot_ms <= now_ms + self.answer_lead_ms:
                         self.last_setpoint_wall_s = wall_s
-                        self.last_setpoint_ms = max(self.last_setpoint_ms, sp.time_boot_ms)
+                        # it answers ticks up to its stamp but none after its arrival (not yet captured then)
+                        answers_ms = sp.time_boot_ms if sp.time_boot_ms < now_ms else now_ms
+                        if answers_ms > self.last_setpoint_ms:
+                            self.last_setpoint_ms = answers_ms
                     self.setpoints_received += 1
                 elif kind in ("COMMAND_LONG", "COMMAND_INT"):
                     if not self._command_for_us(msg):
@@ -333,11 +366,16 @@ class VehicleSim:
 
     def _check_vision(self, t_s: float, odom) -> None:
         """Warn (STATUSTEXT, at most every 5 s) when the app's vision position is far from the vehicle:
-        the usual cause is a frame mix-up (ENU sent as NED, or a different origin)."""
-        if not np.all(np.isfinite(odom.position_ned_m)):
+        the usual cause is a frame mix-up (ENU sent as NED, or a different origin).
+
+        The estimate is compared with the true position at its own time (``time_usec``, simulated time as
+        all of the stub's clocks): an app estimating from mocap poses is behind by the mocap latency,
+        which is no mismatch. A time stamp outside the recent history (another clock) is given the benefit
+        of the doubt over the mocap latency and one capture period: the closest the truth came then."""
+        p = odom.position_ned_m
+        if not np.all(np.isfinite(p)):
             return
-        truth_ned = frames.enu_to_ned(self.quad.state.position_enu_m)
-        err = float(np.linalg.norm(odom.position_ned_m - truth_ned))
+        err = self._vision_error(t_s, odom.time_usec * 1e-6, float(p[1]), float(p[0]), -float(p[2]))
         if err > self.VISION_MISMATCH_M and t_s >= self._vision_warn_next_s:
             self._vision_warn_next_s = t_s + 5.0
             text = StatusText(4, f"Vision position {err:.2f} m from the vehicle: check the frame (world NED)")
@@ -345,6 +383,26 @@ class VehicleSim:
             for ls in self.links:
                 for m in statustext_messages(ls.link.mav, text.severity, text.text):
                     ls.link.send(m)
+
+    def _vision_error(self, t_s: float, t_odom_s: float, x: float, y: float, z: float) -> float:
+        """Distance (m) of the ENU position ``(x, y, z)`` stamped ``t_odom_s`` from the true position then."""
+        c = self.quad.state_floats()
+        now = (self.quad.t_s, c[0], c[1], c[2])
+        hist = self._truth
+        oldest = hist[0][0] if hist else now[0]
+        eps = 1e-9
+        if oldest - eps <= t_odom_s <= now[0] + eps:
+            # the truth at the last step at or before the estimate's time
+            for tt, px, py, pz in (now, *reversed(hist)):
+                if tt <= t_odom_s + eps:
+                    return math.sqrt((x - px) ** 2 + (y - py) ** 2 + (z - pz) ** 2)
+        t_lo = now[0] - self.mocap_latency_s - self.mocap_period_s
+        best = math.inf
+        for tt, px, py, pz in (now, *reversed(hist)):
+            if tt < t_lo - eps:
+                break
+            best = min(best, math.sqrt((x - px) ** 2 + (y - py) ** 2 + (z - pz) ** 2))
+        return best
 
     def _param(self, ls: _LinkState, msg) -> None:
         """The parameter protocol for the autopilot's PX4 parameters (bytewise encoding, as PX4)."""
@@ -499,6 +557,7 @@ class VehicleSim:
         quad = self.quad
         t_s = quad.t_s
         x = quad.state_floats()  # plain floats on the per-step path (a VehicleState costs ~5 us)
+        self._truth.append((t_s, x[0], x[1], x[2]))
         yaw = frames.yaw_from_quat(x[6:10])
         demand = self.autopilot.update(t_s, x[0:3], x[3:6], yaw, quad.landed)
         self._demand = demand
@@ -555,6 +614,8 @@ class Simulation:
         self.rtf = 0.0
         self.status_stream = sys.stderr if sys.stderr.isatty() else None
         self._sync_every = max(1, round(1.0 / (sim.mocap_rate_hz * sim.physics_dt_s)))
+        for v in vehicles:
+            v.set_timing(sim.physics_dt_s, sim.mocap_rate_hz)
         self._fds = [ls.link.fileno() for v in vehicles for ls in v.links]
         self._poll_next_wall_s = -math.inf
         self.resources: list = []  # closed by close() (e.g. the shared Zenoh session)

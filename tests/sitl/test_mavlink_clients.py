@@ -437,10 +437,13 @@ def test_lockstep_a_dropped_setpoint_answers_no_tick(stub_inprocess, mav_client,
     conn.mav.set_attitude_target_send(0xFFFFFFFF, 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, float("nan"))
     assert mav.wait_until(lambda: v.setpoints_received >= 1, 10)
     assert v.last_setpoint_ms == -1 and v.last_setpoint_wall_s is None
-    conn.mav.set_attitude_target_send(5678, 1, 5, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.5)  # another component's
-    conn.mav.set_attitude_target_send(1234, 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.5)
+    # stamped with the present tick and 20 ms before it (a setpoint stamped ahead of its arrival by more than
+    # a mocap period answers nothing; one stamped before it answers up to its stamp)
+    stamp = max(int(round(stub.sim.t_s * 1000)), 20)
+    conn.mav.set_attitude_target_send(stamp, 1, 5, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.5)  # another component's
+    conn.mav.set_attitude_target_send(stamp - 20, 1, 1, 7, [1.0, 0.0, 0.0, 0.0], 0, 0, 0, 0.5)
     assert mav.wait_until(lambda: v.setpoints_received >= 2, 10)
-    assert v.last_setpoint_ms == 1234 and v.setpoints_received == 2
+    assert v.last_setpoint_ms == stamp - 20 and v.setpoints_received == 2
 
 
 # --- process lifecycle ------------------------------------------------------------------------------------

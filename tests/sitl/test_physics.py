@@ -875,16 +875,17 @@ def test_compiled_vehicle_step_is_the_python_step_to_the_last_bit(case):
         opts = PhysicsOptions(motor_lag=False, rotor_drag=False, body_drag=False)
     fast = Quadrotor(VEHICLE, world, opts, start)
     ref = _python_only(Quadrotor(VEHICLE, world, opts, start))
-    rng = np.random.default_rng(hash(case) % 2**32)
+    rng = np.random.default_rng(sum(map(ord, case)))
     compiled_steps = 0
     for i in range(1500):
-        if case.startswith("grasp") and i < 900:
+        grasp_run = case.startswith("grasp") and i < 900
+        if grasp_run:
             u = (fast.mass_kg * G, 0.0, 0.0, 0.0)  # straight through the target
         elif i % 300 < 120:
             u = (rng.uniform(0.0, 1.0) * M * G, *rng.normal(0.0, 0.01, 3))  # sink, touch down
         else:
             u = (rng.uniform(0.8, 1.6) * M * G, *(rng.normal(0.0, 0.05, 3) * rng.choice([0.1, 1.0, 30.0])))
-        if i % 7 == 3:
+        if i % 7 == 3 and not grasp_run:
             cmd = np.array(fast.allocate(u[0], u[1:])) * rng.uniform(0.9, 1.1, 4)
             cmd[rng.integers(4)] *= rng.choice([1.0, 0.0, 3.0])  # a stopped or clipped rotor now and then
             fast.step(1e-3, cmd)
