@@ -32,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
         epilog=(
             "Lockstep contract: a mocap pose with capture time c is answered by a SET_ATTITUDE_TARGET whose "
-            "time_boot_ms >= round(1000 c) - 1; the stub steps on only once every streaming vehicle answered "
+            "time_boot_ms >= round(1000 c) - 1 (stamped at most one mocap period ahead of its arrival); the stub steps on only once every streaming vehicle answered "
             "(or after [sim] lockstep_answer_timeout_s wall, a missed deadline), and paces at --speed while no "
             "client streams. time_boot_ms of all telemetry is simulated time. See sitl_stub/sim.py."
         ),

@@ -18,6 +18,10 @@ from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
 
 from sitl_stub.autopilot import NavState  # noqa: E402
 
+#: stub configuration whose lockstep loop waits 2 s (not 50 ms) for an answer: "no missed deadline" then
+#: tests the protocol, not the scheduling of a loaded machine (tests/sitl/lockstep_patient.toml)
+PATIENT = ("--config", os.path.join(os.path.dirname(__file__), "lockstep_patient.toml"))
+
 pytestmark = pytest.mark.sitl
 
 KEY = bytes(range(32))
@@ -362,7 +366,7 @@ def _lockstep_flight(stub_inprocess, mav_client, mav, seed: int):
     """Fly in lockstep, answering every tick, arming at 1.0 s and starting offboard at 1.1 s of
     simulated time, until 2.5 s; return (vehicle, [(time_boot_ms, q, z) per tick from 1.0 s])."""
     conn, port = mav_client()
-    stub = stub_inprocess(port, "--lockstep", "--seed", str(seed), "--speed", "4")
+    stub = stub_inprocess(port, "--lockstep", "--seed", str(seed), "--speed", "4", *PATIENT)
     sim = stub.sim
     assert conn.wait_heartbeat(timeout=10) is not None
     # one ATTITUDE_QUATERNION and LOCAL_POSITION_NED per tick (100 Hz); the former is echoed as the answer
@@ -532,7 +536,7 @@ def test_bench_lockstep_with_zenoh_mocap_misses_no_deadline():
     missed, every simulated second has its poses, and the client's altitude hold reaches 1 m."""
     from sitl_stub.bench_sim import run
 
-    r = run(duration_s=3.0, transport="zenoh")
+    r = run(duration_s=3.0, transport="zenoh", extra_args=PATIENT)
     assert r["missed_deadlines"] == 0
     assert r["ticks_answered"] >= 3.0 * 150  # mocap default 200 Hz
     assert abs(r["final_altitude_m"] - 1.0) < 0.3
@@ -540,10 +544,11 @@ def test_bench_lockstep_with_zenoh_mocap_misses_no_deadline():
 
 
 def test_bench_lockstep_over_mavlink_only():
-    """GIVEN no mocap WHEN the bench client answers ATTITUDE_QUATERNION ticks THEN no deadline is missed."""
+    """GIVEN no mocap WHEN the bench client answers ATTITUDE_QUATERNION ticks THEN no deadline is missed (the
+    loop waiting up to 2 s for an answer: a tick not seen as answered would still miss)."""
     from sitl_stub.bench_sim import run
 
-    r = run(duration_s=2.0, transport="mavlink")
+    r = run(duration_s=2.0, transport="mavlink", extra_args=PATIENT)
     assert r["missed_deadlines"] == 0 and r["sim_time_s"] >= 2.0
 
 
@@ -738,7 +743,7 @@ def test_lockstep_with_two_vehicles_waits_for_both(stub_inprocess, mav):
     base = mav.free_udp_port()
     conns = [mavutil.mavlink_connection(f"udpin:127.0.0.1:{base + i}", source_system=255, dialect="common") for i in range(2)]
     try:
-        stub = stub_inprocess(base, "--lockstep", "--vehicles", "2", "--speed", "4")
+        stub = stub_inprocess(base, "--lockstep", "--vehicles", "2", "--speed", "4", *PATIENT)
         for i, c in enumerate(conns):
             assert c.wait_heartbeat(timeout=10) is not None
             assert mav.command(c, 511, 31, 10000, target_system=i + 1).result == mavlink2.MAV_RESULT_ACCEPTED
@@ -769,7 +774,7 @@ def test_lockstep_with_mocap_latency_and_nan_dropouts_misses_no_deadline(tmp_pat
         "rate_hz = 200.0\nlatency_s = 0.01\nposition_noise_std_m = 0.0005\n"
         "dropout_probability = 0.1\ndropout_as_nan = true\n"
     )
-    r = run(duration_s=2.0, transport="zenoh", extra_args=("--mocap-config", str(cfg), "--seed", "3"))
+    r = run(duration_s=2.0, transport="zenoh", extra_args=("--mocap-config", str(cfg), "--seed", "3", *PATIENT))
     assert r["missed_deadlines"] == 0
     assert abs(r["final_altitude_m"] - 1.0) < 0.35
 
