@@ -855,9 +855,9 @@ class Autopilot:
         """MAV_CMD_SET_MESSAGE_INTERVAL as PX4's ``MavlinkReceiver::set_message_interval`` (mavlink_receiver.cpp,
         main): FAILED (never DENIED) for HEARTBEAT, for an id with no stream, and for a non-zero param3
         (stream rate), param4 or param7 (response target), which current main does not support (v1.15 took
-        param3 as a link data rate instead); interval < 0 (-1) stops the stream, 0 (or NaN) restores its
-        default rate, > 0 is the interval in us; all three ACCEPTED."""
-        if not math.isfinite(p[0]):
+        param3 as a link data rate instead); interval < 0 (-1) or +inf stops the stream, 0 (or NaN)
+        restores its default rate, > 0 is the interval in us; all three ACCEPTED."""
+        if not 0.0 <= p[0] < 2**24:  # MAVLink 2 message ids are 24-bit (NaN fails too)
             return MAV_RESULT.FAILED
         message_id = round(p[0])
         if message_id == MSG_ID_HEARTBEAT or not self._can_send(message_id):
@@ -866,8 +866,8 @@ class Autopilot:
             if math.isfinite(extra) and int(extra + 0.5) != 0:
                 return MAV_RESULT.FAILED
         interval = p[1]
-        if interval < -1e-5:
-            interval_us = -1
+        if interval < -1e-5 or interval == math.inf:
+            interval_us = -1  # +inf: PX4's rate 1e6 / interval is 0, i.e. the stream stops
         elif interval > 1e-5:
             interval_us = max(1, round(interval))
         else:

@@ -640,6 +640,15 @@ def test_request_for_a_message_the_stub_cannot_send_is_refused():
     assert not [o for o in ap.drain() if isinstance(o, MessageInterval)]
 
 
+@pytest.mark.parametrize("message_id", [-1.0, 2.0**24, 1e300, math.inf, -math.inf, math.nan])
+def test_message_interval_for_an_id_outside_mavlink_fails(message_id):
+    """GIVEN a message id that is no MAVLink 2 id (negative, >= 2^24, infinite, NaN) WHEN
+    SET_MESSAGE_INTERVAL names it, on a stub that would accept any id THEN FAILED, nothing queued."""
+    ap = Autopilot(AutopilotParams(), lambda c: c, available_message_ids=None)
+    assert cmd(ap, 0.0, MAV_CMD.SET_MESSAGE_INTERVAL, message_id, 20000) == MAV_RESULT.FAILED
+    assert not [o for o in ap.drain() if isinstance(o, MessageInterval)]
+
+
 def test_heartbeat_interval_cannot_be_changed():
     """GIVEN SET_MESSAGE_INTERVAL for HEARTBEAT (id 0), to stop it or to change its rate WHEN handled
     THEN FAILED and no interval is queued: as PX4, the 1 Hz heartbeat that tells GCSs the link is
@@ -652,12 +661,13 @@ def test_heartbeat_interval_cannot_be_changed():
 
 @pytest.mark.parametrize(
     "interval,expected",
-    [(-1, -1), (-5, -1), (0, 0), (math.nan, 0), (20000, 20000)],
+    [(-1, -1), (-5, -1), (-math.inf, -1), (math.inf, -1), (0, 0), (math.nan, 0), (20000, 20000), (1e30, round(1e30))],
 )
 def test_message_interval_disable_default_and_rate(interval, expected):
     """GIVEN a message the links can send WHEN SET_MESSAGE_INTERVAL with interval -1 (or any negative),
-    0 (or NaN) or a positive value THEN ACCEPTED and the stream is stopped, set to its default rate or to
-    that interval (PX4's set_message_interval)."""
+    0 (or NaN), a positive value, or +inf THEN ACCEPTED and the stream is stopped, set to its default rate
+    or to that interval (PX4's set_message_interval: +inf gives rate 1e6 / inf = 0, stopped); no value
+    raises (+inf crashed the loop once)."""
     ap = make()
     assert cmd(ap, 0.0, MAV_CMD.SET_MESSAGE_INTERVAL, 31, interval) == MAV_RESULT.ACCEPTED
     assert MessageInterval(31, expected) in ap.drain()
