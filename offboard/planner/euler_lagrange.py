@@ -118,6 +118,7 @@ class HermiteStructure:
     def for_mask(mask: np.ndarray) -> "HermiteStructure":
         """The structure of a pin pattern, shared by every problem with that pattern (an LRU
         cache: replanning one mission shape with new numbers builds it once)."""
+        mask = np.asarray(mask, dtype=bool)  # the cache key is the bytes of a bool array
         return _structure_for(mask.shape, mask.tobytes())
 
 
@@ -145,13 +146,15 @@ def solve_chain(
     Raises:
         numpy.linalg.LinAlgError: ``K_ff`` is not positive definite, i.e. the pins
             do not determine the optimum (the caller checks well-posedness first,
-            :func:`offboard.planner.spec.check_well_posed`).
+            :func:`offboard.planner.spec.check_well_posed`), or a duration is not > 0.
     """
     n, r, m = structure.n_segments, structure.r, values.shape[2]
     coeffs = np.empty((n, 2 * r, m))
     nodes = np.empty((n + 1, r, m)) if with_nodes else _NO_NODES
     # Outputs allocated here and a bool returned: numba boxes returned arrays slowly.
     if not _chain_kernel(durations_s, values, structure.in_free, structure.kernel_matrices, coeffs, nodes):
+        if not np.all(durations_s > 0.0):
+            raise np.linalg.LinAlgError(f"segment durations must be > 0, got {durations_s.tolist()}")
         raise np.linalg.LinAlgError("K_ff is not positive definite: the pins leave the optimum undetermined")
     return coeffs, nodes if with_nodes else None
 
@@ -170,7 +173,8 @@ def _chain_kernel(T, values, in_free, mats, coeffs, nodes):  # pragma: no cover 
        whatever the scaling (van der Sluis; Demmel 1989), which the mixed-duration
        test (0.05 s between 4 s segments, entries spanning 1e13) confirms;
     3. each segment's coefficients ``A^-1 (s * [d_i, d_i+1])``, s_k = T^k.
-    Fills ``coeffs`` and, unless it is empty, ``nodes``; returns False when K_ff is not positive definite.
+    Fills ``coeffs`` and, unless it is empty, ``nodes``; returns False when K_ff is not positive
+    definite or a duration is not > 0.
     """
     h0, ainv = mats[0], mats[1]
     n, m = T.shape[0], values.shape[2]
@@ -184,6 +188,8 @@ def _chain_kernel(T, values, in_free, mats, coeffs, nodes):  # pragma: no cover 
     s = np.empty(w)
     for i in range(n):
         t = T[i]
+        if not t > 0.0:  # a zero, negative or NaN duration: no chain (and no division by zero)
+            return False
         p = 1.0 / np.sqrt(t) ** (w - 1)  # s~_k = T^(k + 1/2 - r)
         for k in range(r):
             s[k] = p

@@ -230,10 +230,19 @@ def _kernel(flat: FlatOutput, consts: _VehicleConstants) -> np.ndarray:
     compiled :func:`_rows`, one pass over the samples.
     """
     psi, dpsi, ddpsi = flat.yaw_rad, flat.yaw_rate_rad_s, flat.yaw_acceleration_rad_s2
-    if not (isinstance(psi, np.ndarray) and isinstance(dpsi, np.ndarray) and isinstance(ddpsi, np.ndarray)):
+    acc, jerk, snap = flat.acceleration_m_s2, flat.jerk_m_s3, flat.snap_m_s4
+    n = acc.shape[0]
+    if not all(type(v) is np.ndarray and v.ndim == 1 for v in (psi, dpsi, ddpsi)):
         psi, dpsi, ddpsi = (np.atleast_1d(np.asarray(v, dtype=float)) for v in (psi, dpsi, ddpsi))
-    out = np.empty((12, flat.acceleration_m_s2.shape[0]))
-    _rows(flat.acceleration_m_s2, flat.jerk_m_s3, flat.snap_m_s4, psi, dpsi, ddpsi,
+    # The compiled pass does not check bounds: shapes are checked here (the cheap way, on attributes).
+    for name, v in (("acceleration_m_s2", acc), ("jerk_m_s3", jerk), ("snap_m_s4", snap)):
+        if v.shape != (n, 3):
+            raise ValueError(f"check_feasibility: flat.{name} has shape {v.shape}, expected ({n}, 3)")
+    for name, v in (("yaw_rad", psi), ("yaw_rate_rad_s", dpsi), ("yaw_acceleration_rad_s2", ddpsi)):
+        if v.ndim != 1 or v.shape[0] not in (1, n):
+            raise ValueError(f"check_feasibility: flat.{name} has shape {v.shape}, expected ({n},) or a scalar")
+    out = np.empty((12, n))
+    _rows(acc, jerk, snap, psi, dpsi, ddpsi,
           consts.gravity_m_s2, consts.mass_kg, consts.inertia, consts.mixer_inverse, out)  # fmt: skip
     return out
 
@@ -331,7 +340,8 @@ def check_feasibility(
         (free fall, b3 along c2) are reported, never raised.
 
     Raises:
-        ValueError: if ``flat`` holds no samples.
+        ValueError: if ``flat`` holds no samples, or its arrays disagree in shape (the message
+            names the field).
     """
     consts = _constants_for(vehicle)
     if limits is None:

@@ -117,3 +117,16 @@ def test_chain_minimizes_the_snap_integral_over_its_free_derivative():
             moved = nodes.copy()
             moved[1, k, 0] += delta
             assert snap_integral(moved) > best
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, math.nan])
+def test_chain_with_a_duration_that_is_not_positive_is_refused(bad):
+    """GIVEN a well-posed two-segment chain with one duration 0, negative or NaN WHEN solved
+    THEN numpy.linalg.LinAlgError naming the durations (not a division by zero, not a result)."""
+    mask = np.ones((3, 4), dtype=bool)
+    mask[1, 1:] = False
+    values = np.zeros((3, 4, 3))
+    values[1, 0] = [1.0, 0.0, 0.0]
+    values.setflags(write=False)
+    with pytest.raises(np.linalg.LinAlgError, match="durations must be > 0"):
+        solve_chain(np.array([1.0, bad]), values, HermiteStructure(mask))

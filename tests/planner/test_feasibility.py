@@ -435,6 +435,26 @@ def test_agrees_with_flat_to_state(seed, vehicle_index, heading):
     assert isinstance(report, FeasibilityReport)
 
 
+@pytest.mark.parametrize(
+    "field,value",
+    [("yaw_rad", np.zeros(2)), ("yaw_rate_rad_s", np.zeros(7)), ("jerk_m_s3", np.zeros((5, 3))), ("snap_m_s4", np.zeros((6, 2)))],
+)
+def test_arrays_of_the_wrong_length_are_an_error_naming_the_field(field, value):
+    """GIVEN 6 samples with one field of another length WHEN checked THEN ValueError naming that field
+    (never a verdict computed past the end of an array)."""
+    flat = dataclasses.replace(flat_from(np.linspace(0.0, 1.0, 6)), **{field: value})
+    with pytest.raises(ValueError, match=field):
+        check_feasibility(flat, HB)
+
+
+def test_zero_dimensional_yaw_terms_are_scalars():
+    """GIVEN yaw terms as 0-d arrays WHEN checked THEN the same report as with Python floats."""
+    t = np.linspace(0.0, 1.0, 6)
+    a = check_feasibility(dataclasses.replace(flat_from(t), yaw_rad=np.array(0.3), yaw_rate_rad_s=np.array(0.0)), HB)
+    b = check_feasibility(dataclasses.replace(flat_from(t), yaw_rad=0.3, yaw_rate_rad_s=0.0), HB)
+    assert a.feasible == b.feasible and a.max_thrust_n == b.max_thrust_n and a.max_rotor_speed_rad_s == b.max_rotor_speed_rad_s
+
+
 def test_no_samples_is_an_error():
     """GIVEN a FlatOutput with zero samples WHEN checked THEN ValueError says so (not a numpy reduction error)."""
     z = np.zeros((0, 3))
