@@ -99,7 +99,15 @@ def run(repeats: int = 200) -> dict[str, Any]:
     note = pin_to_one_core()
     specs = problem_specs()
     problems = {k: parse_spec(v) for k, v in specs.items()}
-    results: dict[str, Any] = {"machine": {**machine(), "affinity": note}, "repeats": repeats, "problems": {}}
+    x = np.ones(8)
+    # The VM's speed phase, for reading the figures: one tiny numpy call (about 0.45 us in its
+    # fast phase, 0.9 us in its slow one, when every row here is about twice as slow too).
+    reference = measure(lambda: x * x, 2000, inner=20).median_us
+    results: dict[str, Any] = {
+        "machine": {**machine(), "affinity": note, "reference_numpy_call_us": reference},
+        "repeats": repeats,
+        "problems": {},
+    }
     for key in ("a", "b", "c"):
         entry: dict[str, Any] = {}
         for method in ("euler-lagrange", "qp"):
@@ -148,8 +156,9 @@ def _table(r: dict[str, Any]) -> str:
         f"`offboard bench planner` on {m['cpu']} ({m['cores']} cores, {m['affinity']}), Python {m['python']}, "
         f"numpy {m['numpy']}, {m['date']}. Median (min .. max) per solve over {r['repeats']} repetitions, "
         "single-threaded BLAS. On the shared 2-core VM where this was run, the same measurement "
-        "varies by up to 1.7x from run to run (the VM alternates between two speeds): compare rows "
-        "within one run.",
+        "varies by up to 2x from run to run (the VM alternates between two speeds): compare rows "
+        f"within one run. Speed reference of this run: one numpy multiply of 8 numbers took "
+        f"{m['reference_numpy_call_us']:.2f} us (about 0.45 us in the VM's fast phase, 0.9 us in its slow one).",
         "",
         "| problem | method | time | target | vs peer | vs paper Table I |",
         "|---|---|---|---|---|---|",

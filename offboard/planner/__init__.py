@@ -78,7 +78,8 @@ def solve(problem: PlanningProblem, method: str) -> Trajectory:
     if method == "euler-lagrange":
         if problem.snap_pinned:
             raise PlanError("waypoints: snap can be pinned only with method qp or osqp (order >= 9)")
-        check_problem(problem, 4)
+        if not (problem.quick_well_posed_position and problem.quick_well_posed_yaw):  # else certainly well-posed
+            check_problem(problem, 4)
         return _closed_form(problem)
     if method not in METHODS:
         raise PlanError(f"method: {method!r} is not one of {', '.join(METHODS)}")

@@ -79,6 +79,10 @@ class Trajectory:
     (``clamp=True``, the default); the derivative accessors extrapolate the end segments.
     """
 
+    _tables: tuple | None = None  # evaluation tables, built on first evaluation (planning stays cheap)
+    #: Set by the OSQP method: limits exceeded between its sample points.
+    limit_violations: tuple = ()
+
     def __init__(
         self,
         times_s: np.ndarray,
@@ -94,9 +98,6 @@ class Trajectory:
         self._cost = cost
         self._yaw_cost = yaw_cost
         self.method = method
-        self._tables: tuple | None = None  # built on first evaluation (planning stays cheap)
-        # Set by the OSQP method: limits exceeded between its sample points.
-        self.limit_violations: tuple = ()
 
     def _derivative_tables(self) -> tuple:
         """Evaluation tables, built once on first use.
