@@ -87,6 +87,7 @@ from typing import Callable
 
 import numba
 import numpy as np
+from numba.extending import register_jitable
 
 from offboard.config import VehicleParams
 from offboard.types import VehicleState
@@ -494,6 +495,7 @@ def _drag(s, w, Pd):
     )
 
 
+@register_jitable
 def _deriv(s, k, c, u, ext, P, pend):
     """Time derivative at the state ``s + c k`` (13 floats, or 19 with a pendulum payload).
 
@@ -646,165 +648,23 @@ def _deriv(s, k, c, u, ext, P, pend):
     )
 
 
+@register_jitable
 def _rk4(s, h, ua, ub, uc, ext, P, pend):
-    """One classical Runge-Kutta step; rotor terms ``ua, ub, uc`` at t, t + h/2, t + h."""
+    """One classical Runge-Kutta step; rotor terms ``ua, ub, uc`` at t, t + h/2, t + h.
+
+    Plain Python here (the pendulum payload, a full inertia); compiled inside :func:`_rigid_step`
+    (``pend=None``), the same arithmetic in the same order. Returns the new state as a list.
+    """
     h2 = 0.5 * h
     k1 = _deriv(s, s, 0.0, ua, ext, P, pend)
     k2 = _deriv(s, k1, h2, ub, ext, P, pend)
     k3 = _deriv(s, k2, h2, ub, ext, P, pend)
     k4 = _deriv(s, k3, h, uc, ext, P, pend)
     h6 = h / 6.0
-    return [a + h6 * (b + 2.0 * (c + d) + e) for a, b, c, d, e in zip(s, k1, k2, k3, k4)]
-
-
-@numba.njit(cache=True, nogil=True)
-def _rk4_rigid(s, h, ua, ub, uc, ext, P):
-    """:func:`_rk4` for the rigid body alone (13 floats, no pendulum) with a diagonal inertia, the four
-    stages of :func:`_deriv` written out; compiled with numba.
-
-    Takes tuples (``s``: the 13-float state) and returns the new state as a tuple. The arithmetic of
-    ``_rk4(s, h, ua, ub, uc, ext, P, None)`` in the same order (no fast-math), without the terms of the
-    zero off-diagonal inertia entries, so the result is identical to the last bit
-    (``tests/sitl/test_physics.py`` checks it). Compiled: ~3 us per step against ~8 us as plain Python
-    (mostly the tuples crossing into and out of the compiled code); the caller takes the generic
-    :func:`_rk4` when J has off-diagonal entries (a rigid payload off the body's z axis). The first
-    call after a change compiles it (about 2 s, cached in ``__pycache__``).
-    """
-    inv_m, g, j00, _, _, _, j11, _, _, _, j22, i00, _, _, _, i11, _, _, _, i22 = P
-    efx, efy, efz, etx, ety, etz = ext
-    px, py, pz, vx, vy, vz, qw, qx, qy, qz, wx, wy, wz = s
-    h2 = 0.5 * h
-
-    # stage 1: at s, rotor terms ua
-    bfz, tx, ty, tz = ua
-    ax1 = ((2.0 * (qx * qz + qw * qy)) * bfz + efx) * inv_m
-    ay1 = ((2.0 * (qy * qz - qw * qx)) * bfz + efy) * inv_m
-    az1 = ((1.0 - 2.0 * (qx * qx + qy * qy)) * bfz + efz) * inv_m - g
-    tx += etx
-    ty += ety
-    tz += etz
-    jwx = j00 * wx
-    jwy = j11 * wy
-    jwz = j22 * wz
-    mx = tx - (wy * jwz - wz * jwy)
-    my = ty - (wz * jwx - wx * jwz)
-    mz = tz - (wx * jwy - wy * jwx)
-    dwx1 = i00 * mx
-    dwy1 = i11 * my
-    dwz1 = i22 * mz
-    dqw1 = -0.5 * (qx * wx + qy * wy + qz * wz)
-    dqx1 = 0.5 * (qw * wx + qy * wz - qz * wy)
-    dqy1 = 0.5 * (qw * wy - qx * wz + qz * wx)
-    dqz1 = 0.5 * (qw * wz + qx * wy - qy * wx)
-
-    # stage 2: at s + h/2 k1, rotor terms ub
-    vx2 = vx + h2 * ax1
-    vy2 = vy + h2 * ay1
-    vz2 = vz + h2 * az1
-    qw_ = qw + h2 * dqw1
-    qx_ = qx + h2 * dqx1
-    qy_ = qy + h2 * dqy1
-    qz_ = qz + h2 * dqz1
-    wx_ = wx + h2 * dwx1
-    wy_ = wy + h2 * dwy1
-    wz_ = wz + h2 * dwz1
-    bfz, tx, ty, tz = ub
-    ax2 = ((2.0 * (qx_ * qz_ + qw_ * qy_)) * bfz + efx) * inv_m
-    ay2 = ((2.0 * (qy_ * qz_ - qw_ * qx_)) * bfz + efy) * inv_m
-    az2 = ((1.0 - 2.0 * (qx_ * qx_ + qy_ * qy_)) * bfz + efz) * inv_m - g
-    tx += etx
-    ty += ety
-    tz += etz
-    jwx = j00 * wx_
-    jwy = j11 * wy_
-    jwz = j22 * wz_
-    mx = tx - (wy_ * jwz - wz_ * jwy)
-    my = ty - (wz_ * jwx - wx_ * jwz)
-    mz = tz - (wx_ * jwy - wy_ * jwx)
-    dwx2 = i00 * mx
-    dwy2 = i11 * my
-    dwz2 = i22 * mz
-    dqw2 = -0.5 * (qx_ * wx_ + qy_ * wy_ + qz_ * wz_)
-    dqx2 = 0.5 * (qw_ * wx_ + qy_ * wz_ - qz_ * wy_)
-    dqy2 = 0.5 * (qw_ * wy_ - qx_ * wz_ + qz_ * wx_)
-    dqz2 = 0.5 * (qw_ * wz_ + qx_ * wy_ - qy_ * wx_)
-
-    # stage 3: at s + h/2 k2, rotor terms ub (tx, ty, tz already carry the external torque)
-    vx3 = vx + h2 * ax2
-    vy3 = vy + h2 * ay2
-    vz3 = vz + h2 * az2
-    qw_ = qw + h2 * dqw2
-    qx_ = qx + h2 * dqx2
-    qy_ = qy + h2 * dqy2
-    qz_ = qz + h2 * dqz2
-    wx_ = wx + h2 * dwx2
-    wy_ = wy + h2 * dwy2
-    wz_ = wz + h2 * dwz2
-    ax3 = ((2.0 * (qx_ * qz_ + qw_ * qy_)) * bfz + efx) * inv_m
-    ay3 = ((2.0 * (qy_ * qz_ - qw_ * qx_)) * bfz + efy) * inv_m
-    az3 = ((1.0 - 2.0 * (qx_ * qx_ + qy_ * qy_)) * bfz + efz) * inv_m - g
-    jwx = j00 * wx_
-    jwy = j11 * wy_
-    jwz = j22 * wz_
-    mx = tx - (wy_ * jwz - wz_ * jwy)
-    my = ty - (wz_ * jwx - wx_ * jwz)
-    mz = tz - (wx_ * jwy - wy_ * jwx)
-    dwx3 = i00 * mx
-    dwy3 = i11 * my
-    dwz3 = i22 * mz
-    dqw3 = -0.5 * (qx_ * wx_ + qy_ * wy_ + qz_ * wz_)
-    dqx3 = 0.5 * (qw_ * wx_ + qy_ * wz_ - qz_ * wy_)
-    dqy3 = 0.5 * (qw_ * wy_ - qx_ * wz_ + qz_ * wx_)
-    dqz3 = 0.5 * (qw_ * wz_ + qx_ * wy_ - qy_ * wx_)
-
-    # stage 4: at s + h k3, rotor terms uc
-    vx4 = vx + h * ax3
-    vy4 = vy + h * ay3
-    vz4 = vz + h * az3
-    qw_ = qw + h * dqw3
-    qx_ = qx + h * dqx3
-    qy_ = qy + h * dqy3
-    qz_ = qz + h * dqz3
-    wx_ = wx + h * dwx3
-    wy_ = wy + h * dwy3
-    wz_ = wz + h * dwz3
-    bfz, tx, ty, tz = uc
-    ax4 = ((2.0 * (qx_ * qz_ + qw_ * qy_)) * bfz + efx) * inv_m
-    ay4 = ((2.0 * (qy_ * qz_ - qw_ * qx_)) * bfz + efy) * inv_m
-    az4 = ((1.0 - 2.0 * (qx_ * qx_ + qy_ * qy_)) * bfz + efz) * inv_m - g
-    tx += etx
-    ty += ety
-    tz += etz
-    jwx = j00 * wx_
-    jwy = j11 * wy_
-    jwz = j22 * wz_
-    mx = tx - (wy_ * jwz - wz_ * jwy)
-    my = ty - (wz_ * jwx - wx_ * jwz)
-    mz = tz - (wx_ * jwy - wy_ * jwx)
-    dwx4 = i00 * mx
-    dwy4 = i11 * my
-    dwz4 = i22 * mz
-    dqw4 = -0.5 * (qx_ * wx_ + qy_ * wy_ + qz_ * wz_)
-    dqx4 = 0.5 * (qw_ * wx_ + qy_ * wz_ - qz_ * wy_)
-    dqy4 = 0.5 * (qw_ * wy_ - qx_ * wz_ + qz_ * wx_)
-    dqz4 = 0.5 * (qw_ * wz_ + qx_ * wy_ - qy_ * wx_)
-
-    h6 = h / 6.0
-    return (
-        px + h6 * (vx + 2.0 * (vx2 + vx3) + vx4),
-        py + h6 * (vy + 2.0 * (vy2 + vy3) + vy4),
-        pz + h6 * (vz + 2.0 * (vz2 + vz3) + vz4),
-        vx + h6 * (ax1 + 2.0 * (ax2 + ax3) + ax4),
-        vy + h6 * (ay1 + 2.0 * (ay2 + ay3) + ay4),
-        vz + h6 * (az1 + 2.0 * (az2 + az3) + az4),
-        qw + h6 * (dqw1 + 2.0 * (dqw2 + dqw3) + dqw4),
-        qx + h6 * (dqx1 + 2.0 * (dqx2 + dqx3) + dqx4),
-        qy + h6 * (dqy1 + 2.0 * (dqy2 + dqy3) + dqy4),
-        qz + h6 * (dqz1 + 2.0 * (dqz2 + dqz3) + dqz4),
-        wx + h6 * (dwx1 + 2.0 * (dwx2 + dwx3) + dwx4),
-        wy + h6 * (dwy1 + 2.0 * (dwy2 + dwy3) + dwy4),
-        wz + h6 * (dwz1 + 2.0 * (dwz2 + dwz3) + dwz4),
-    )
+    x = [0.0] * len(s)
+    for i in range(len(s)):
+        x[i] = s[i] + h6 * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i])
+    return x
 
 
 _rotor_terms_compiled = numba.njit(cache=True, nogil=True)(_rotor_terms)
@@ -815,14 +675,14 @@ _drag_compiled = numba.njit(cache=True, nogil=True)(_drag)
 @numba.njit(cache=True, nogil=True)
 def _rigid_step(s, h, wa, wb, wc, kfs, Pr, ext, P):
     """One step of the rigid body with a diagonal inertia, compiled: the rotor terms
-    (:func:`_rotor_terms`) at t, t + h/2 and t + h, :func:`_rk4_rigid`, and the quaternion
+    (:func:`_rotor_terms`) at t, t + h/2 and t + h, :func:`_rk4` (pendulum off), and the quaternion
     renormalized, as :meth:`Quadrotor._substep` does them in Python for the other cases (same
     arithmetic, same order). Tuples in; returns ``(state, rotor terms at t + h)``, both tuples.
     One crossing into compiled code instead of four calls."""
     ua = _rotor_terms_compiled(wa, kfs, Pr)
     ub = _rotor_terms_compiled(wb, kfs, Pr)
     uc = _rotor_terms_compiled(wc, kfs, Pr)
-    x = _rk4_rigid(s, h, ua, ub, uc, ext, P)
+    x = _rk4(s, h, ua, ub, uc, ext, P, None)
     n = math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
     return (x[0], x[1], x[2], x[3], x[4], x[5], x[6] / n, x[7] / n, x[8] / n, x[9] / n, x[10], x[11], x[12]), uc
 
@@ -1632,7 +1492,7 @@ class Quadrotor:
         )
         self._drag_on = bool(o.rotor_drag or o.body_drag)
         self._noise_on = o.disturbance_force_std_n > 0.0 or o.disturbance_torque_std_n_m > 0.0
-        self._j_diagonal = not np.any(J - np.diag(np.diag(J))) and not np.any(Ji - np.diag(np.diag(Ji)))  # _rk4_rigid
+        self._j_diagonal = not np.any(J - np.diag(np.diag(J))) and not np.any(Ji - np.diag(np.diag(Ji)))  # _rigid_step
         self._P = (
             1.0 / self._mass_rigid, veh.gravity_m_s2,
             *[float(x) for x in J.reshape(-1)],

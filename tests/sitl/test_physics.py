@@ -759,25 +759,6 @@ def test_open_loop_flatness_rotor_speeds_track_a_smooth_trajectory_within_1_mm(s
 # ------------------------------------------------------------------ fast paths against their references
 
 
-def test_written_out_rigid_rk4_is_the_generic_rk4_to_the_last_bit():
-    """GIVEN random states, rotor terms, external wrenches and diagonal inertias
-    WHEN one step is taken with the written-out rigid-body RK4 and with the generic one (pendulum off)
-    THEN the results are identical, bit for bit (same arithmetic in the same order)."""
-    from sitl_stub.physics import _rk4, _rk4_rigid
-
-    rng = np.random.default_rng(7)
-    for _ in range(300):
-        s = rng.uniform(-3.0, 3.0, 13)
-        s[6:10] /= np.linalg.norm(s[6:10])
-        s = s.tolist()
-        h = float(rng.choice([1e-4, 1e-3, 2e-3]))
-        ua, ub, uc = (tuple(rng.uniform(-1.0, 6.0, 4).tolist()) for _ in range(3))
-        ext = tuple(rng.uniform(-0.2, 0.2, 6).tolist())
-        J = np.diag(rng.uniform(2e-3, 5e-3, 3))
-        P = (1.0 / rng.uniform(0.3, 1.5), G, *J.reshape(-1).tolist(), *np.linalg.inv(J).reshape(-1).tolist())
-        assert list(_rk4_rigid(tuple(s), h, ua, ub, uc, ext, P)) == _rk4(s, h, ua, ub, uc, ext, P, None)
-
-
 def test_allocate_list_inverts_the_mixer_in_range_and_stays_in_the_limits():
     """GIVEN random wrenches, inside and far outside the rotors' range, and random battery limits
     WHEN allocated as a list (the simulator's per-step path)
