@@ -316,36 +316,13 @@ class Allocator:
         self._w_min = float(vehicle.rotor_speed_min_rad_s)
         self._w_max = float(vehicle.rotor_speed_max_rad_s)
         self._headroom = float(yaw_headroom)
-
-    @staticmethod
-    def _gain(vec, sp, lo, hi) -> float:
-        k_min = 0.0
-        k_max = 0.0
-        for v, a in zip(vec, sp):
-            if abs(v) < 1e-30:
-                continue
-            if a < lo:
-                k = (lo - a) / v
-                k_min = min(k_min, k)
-                k_max = max(k_max, k)
-            if a > hi:
-                k = (hi - a) / v
-                k_min = min(k_min, k)
-                k_max = max(k_max, k)
-        return k_min + k_max
-
-    @classmethod
-    def _desaturate(cls, sp, vec, lo, hi, reduce_only=False) -> list[float]:
-        # PX4: apply the gain, then half of a second gain that balances the residual
-        # when the spread of the outputs exceeds the range.
-        k = cls._gain(vec, sp, lo, hi)
-        if reduce_only and k > 0.0:
-            k = 0.0
-        sp = [a + k * v for a, v in zip(sp, vec)]
-        k = cls._gain(vec, sp, lo, hi)
-        if reduce_only and k > 0.0:
-            k = 0.0
-        return [a + 0.5 * k * v for a, v in zip(sp, vec)]
+        # The allocator's constants where the compiled allocator reads them (the layout of
+        # the simulator's constants array, :func:`_vehicle_step`).
+        k = np.zeros(_K_HEADROOM + 1)
+        k[_K_COLS : _K_COLS + 16] = [x for col in self._cols for x in col]
+        k[_K_W_MIN] = self._w_min
+        k[_K_HEADROOM] = self._headroom
+        self._k = k
 
     def allocate(
         self,
@@ -364,30 +341,11 @@ class Allocator:
         moments_flu_n_m,
         rotor_speed_max_rad_s: float | None = None,
     ) -> list[float]:
-        """:meth:`allocate` as a list of 4 floats (the simulator's per-step path: no array)."""
-        (t1, t2, t3, t4), (r1, r2, r3, r4), (p1, p2, p3, p4), (y1, y2, y3, y4) = self._cols
+        """:meth:`allocate` as a list of 4 floats (the simulator's per-step path: no array);
+        the algorithm is :func:`_allocate_compiled`'s, the one the compiled step uses too."""
         u2, u3, u4 = moments_flu_n_m
-        u1 = float(thrust_n)
-        u2, u3, u4 = float(u2), float(u3), float(u4)
         w_max = self._w_max if rotor_speed_max_rad_s is None else float(rotor_speed_max_rad_s)
-        lo, hi = self._w_min * self._w_min, w_max * w_max  # products, as the compiled allocator
-        # Fast path: the whole wrench is reachable, so nothing needs to give (written out per rotor:
-        # zip and comprehensions cost more than the 16 multiply-adds here).
-        a1 = u1 * t1 + u2 * r1 + u3 * p1 + u4 * y1
-        a2 = u1 * t2 + u2 * r2 + u3 * p2 + u4 * y2
-        a3 = u1 * t3 + u2 * r3 + u3 * p3 + u4 * y3
-        a4 = u1 * t4 + u2 * r4 + u3 * p4 + u4 * y4
-        if lo <= a1 <= hi and lo <= a2 <= hi and lo <= a3 <= hi and lo <= a4 <= hi:
-            return [math.sqrt(a1), math.sqrt(a2), math.sqrt(a3), math.sqrt(a4)]
-        c_t, c_r, c_p, c_y = self._cols
-        sp = [u1 * t + u2 * r + u3 * p for t, r, p in zip(c_t, c_r, c_p)]
-        sp = self._desaturate(sp, c_t, lo, hi)
-        sp = self._desaturate(sp, c_r, lo, hi)
-        sp = self._desaturate(sp, c_p, lo, hi)
-        sp = [a + u4 * y for a, y in zip(sp, c_y)]
-        sp = self._desaturate(sp, c_y, lo, hi + (hi - lo) * self._headroom)
-        sp = self._desaturate(sp, c_t, lo, hi, reduce_only=True)
-        return [math.sqrt(lo if a < lo else (hi if a > hi else a)) for a in sp]
+        return list(_allocate_compiled(self._k, float(thrust_n), float(u2), float(u3), float(u4), w_max))
 
 
 # --------------------------------------------------------------------------------------
@@ -782,7 +740,8 @@ _L_SIZE = 28
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _alloc_gain(v1, v2, v3, v4, a1, a2, a3, a4, lo, hi):
-    """:meth:`Allocator._gain` written out (the same comparisons and arithmetic, rotor by rotor)."""
+    """PX4's desaturation gain: the shift along ``v`` that brings the outputs ``a`` out of
+    ``[lo, hi]`` back in, the most negative and the most positive need summed."""
     k_min = 0.0
     k_max = 0.0
     for v, a in ((v1, a1), (v2, a2), (v3, a3), (v4, a4)):
@@ -805,7 +764,8 @@ def _alloc_gain(v1, v2, v3, v4, a1, a2, a3, a4, lo, hi):
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _alloc_desaturate(a1, a2, a3, a4, v1, v2, v3, v4, lo, hi, reduce_only):
-    """:meth:`Allocator._desaturate` written out."""
+    """Apply the gain along ``v``, then half of a second gain that balances the residual when
+    the spread of the outputs exceeds the range (PX4); ``reduce_only``: never a positive gain."""
     k = _alloc_gain(v1, v2, v3, v4, a1, a2, a3, a4, lo, hi)
     if reduce_only and k > 0.0:
         k = 0.0
@@ -818,7 +778,10 @@ def _alloc_desaturate(a1, a2, a3, a4, v1, v2, v3, v4, lo, hi, reduce_only):
 
 @numba.njit(cache=True, nogil=True)
 def _allocate_compiled(K, u1, u2, u3, u4, w_max):
-    """:meth:`Allocator.allocate_list` on the constants of ``K``, compiled (bit-identical, tested)."""
+    """:class:`Allocator`'s algorithm (its docstring) on the constants of ``K``: rotor speeds for the
+    wrench ``u1`` (N), ``u2..u4`` (N m, FLU) within ``[w_min, w_max]``. Fast path when the whole wrench
+    is reachable; else mix, desaturate thrust, roll, pitch, add and desaturate yaw (with headroom),
+    lower thrust only to remove what remains above the top, clip."""
     c = _K_COLS
     t1, t2, t3, t4 = K[c], K[c + 1], K[c + 2], K[c + 3]
     r1, r2, r3, r4 = K[c + 4], K[c + 5], K[c + 6], K[c + 7]
@@ -1541,8 +1504,9 @@ class Quadrotor:
         k[_K_TAU] = veh.motor_time_constant_s
         k[_K_W_MIN] = veh.rotor_speed_min_rad_s
         k[_K_W_MAX] = veh.rotor_speed_max_rad_s
-        k[_K_COLS : _K_COLS + 16] = [x for col in self.allocator._cols for x in col]
-        k[_K_HEADROOM] = self.allocator._headroom
+        ak = self.allocator._k
+        k[_K_COLS : _K_COLS + 16] = ak[_K_COLS : _K_COLS + 16]
+        k[_K_HEADROOM] = ak[_K_HEADROOM]
         k[_K_BAT_ON] = float(o.battery)
         k[_K_P_COEF] = self._p_coef
         k[_K_AVIONICS] = o.avionics_power_w
