@@ -28,6 +28,7 @@ import functools
 import numba
 import numpy as np
 
+from offboard.planner.cholesky import factor_lower, solve_factored
 from offboard.planner.polynomial import cost_matrix, hermite_cost_matrix, hermite_matrix_inverse
 
 __all__ = [
@@ -184,7 +185,7 @@ def _chain_kernel(T, values, in_free, mats, coeffs, nodes):  # pragma: no cover 
     for f in in_free:
         n_free = max(n_free, f + 1)
     K = np.zeros((n_free, n_free))
-    b = np.zeros((n_free, m))
+    b = np.zeros((m, n_free))  # a row per axis: each a contiguous right-hand side
     s = np.empty(w)
     for i in range(n):
         t = T[i]
@@ -207,31 +208,11 @@ def _chain_kernel(T, values, in_free, mats, coeffs, nodes):  # pragma: no cover 
                     K[fj, fl] += v
                 else:
                     for a in range(m):
-                        b[fj, a] -= v * values[q // r, q % r, a]
-    for j in range(n_free):  # Cholesky, L in the lower triangle of K
-        d = K[j, j]
-        for k in range(j):
-            d -= K[j, k] * K[j, k]
-        if not d > 0.0:
-            return False
-        d = np.sqrt(d)
-        K[j, j] = d
-        for i in range(j + 1, n_free):
-            acc = K[i, j]
-            for k in range(j):
-                acc -= K[i, k] * K[j, k]
-            K[i, j] = acc / d
-    for a in range(m):  # L y = b, then L^T x = y, in place in b
-        for i in range(n_free):
-            acc = b[i, a]
-            for k in range(i):
-                acc -= K[i, k] * b[k, a]
-            b[i, a] = acc / K[i, i]
-        for i in range(n_free - 1, -1, -1):
-            acc = b[i, a]
-            for k in range(i + 1, n_free):
-                acc -= K[k, i] * b[k, a]
-            b[i, a] = acc / K[i, i]
+                        b[a, fj] -= v * values[q // r, q % r, a]
+    if not factor_lower(K):  # Cholesky, L in the lower triangle of K
+        return False
+    for a in range(m):
+        solve_factored(K, b[a])
     coeffs[:] = 0.0
     for i in range(n):
         t = T[i]
@@ -244,14 +225,14 @@ def _chain_kernel(T, values, in_free, mats, coeffs, nodes):  # pragma: no cover 
             q = i * r + k
             f = in_free[q]
             for a in range(m):
-                d = b[f, a] if f >= 0 else values[q // r, q % r, a]  # node derivative, real units
+                d = b[a, f] if f >= 0 else values[q // r, q % r, a]  # node derivative, real units
                 for j in range(w):
                     coeffs[i, j, a] += ainv[j, k] * s[k] * d
     if nodes.shape[0] > 0:
         for q in range((n + 1) * r):
             f = in_free[q]
             for a in range(m):
-                nodes[q // r, q % r, a] = b[f, a] if f >= 0 else values[q // r, q % r, a]
+                nodes[q // r, q % r, a] = b[a, f] if f >= 0 else values[q // r, q % r, a]
     return True
 
 

@@ -65,6 +65,7 @@ import scipy.sparse as sp
 from scipy.linalg.lapack import dposv
 
 from offboard.config import ConfigError, VehicleParams, load_vehicle
+from offboard.planner.cholesky import factor_lower, solve_factored
 from offboard.planner.euler_lagrange import _POW2, HermiteStructure, hermite_cost_matrix, hermite_matrix_inverse
 from offboard.planner.polynomial import basis_row, cost_matrix, derivative_factors
 from offboard.planner.qp import QPError, null_space_form, solve_equality_qp
@@ -876,7 +877,7 @@ def _refine_kernel(L, P, q, w_unc, A, lower, upper, y, max_changes, w_out):  # p
     rows = np.empty(m, dtype=np.int64)
     lam = np.empty(m)
     for _ in range(max_changes):
-        k = 0
+        k = np.int64(0)  # not Literal[int](0): numba would compile _equality_step a second time for it
         for i in range(m):
             if side[i] != 0:
                 rows[k] = i
@@ -960,32 +961,11 @@ def _equality_step(L, P, q, w_unc, A, lower, upper, side, rows, k, w, lam):  # p
             for j in range(n):
                 acc += Bt[r, j] * Bt[c, j]
             S[r, c] = acc
-    ok = True
-    for j in range(k):
-        d = S[j, j]
-        for t in range(j):
-            d -= S[j, t] * S[j, t]
-        if not d > 0.0:
-            ok = False
-            break
-        d = np.sqrt(d)
-        S[j, j] = d
-        for i in range(j + 1, k):
-            acc = S[i, j]
-            for t in range(j):
-                acc -= S[i, t] * S[j, t]
-            S[i, j] = acc / d
+    ok = factor_lower(S)
     if ok:
-        for i in range(k):  # S y = rhs, then S^T lam = y
-            acc = rhs[i]
-            for t in range(i):
-                acc -= S[i, t] * lam[t]
-            lam[i] = acc / S[i, i]
-        for i in range(k - 1, -1, -1):
-            acc = lam[i]
-            for t in range(i + 1, k):
-                acc -= S[t, i] * lam[t]
-            lam[i] = acc / S[i, i]
+        for i in range(k):  # S S^T lam = rhs
+            lam[i] = rhs[i]
+        solve_factored(S, lam[:k])
         u = np.zeros(n)  # B lam, then L^T z = u (column-oriented, row access to L)
         for r in range(k):
             for j in range(n):
@@ -1252,32 +1232,16 @@ def _hermite_kernel(T, pins, in_free, mats, sample_rows, slot_order, axis_slots,
             qT[a, j] *= 2.0
     status = 0
     L[:, :] = 0.0
-    for j in range(nz):  # Cholesky P = L L^T
-        d = P[j, j]
-        for k in range(j):
-            d -= L[j, k] * L[j, k]
-        if not d > 0.0:
-            status |= 1
-            break
-        d = np.sqrt(d)
-        L[j, j] = d
-        for i in range(j + 1, nz):
-            acc = P[i, j]
-            for k in range(j):
-                acc -= L[i, k] * L[j, k]
-            L[i, j] = acc / d
+    for j in range(nz):  # Cholesky P = L L^T: P's lower triangle into L, factorized there
+        for i in range(j, nz):
+            L[i, j] = P[i, j]
+    if not factor_lower(L):
+        status |= 1
     if status == 0:
-        for a in range(3):  # L y = -q, then L^T w0 = y
+        for a in range(3):  # L L^T w0 = -q
             for i in range(nz):
-                acc = -qT[a, i]
-                for k in range(i):
-                    acc -= L[i, k] * w0[a, k]
-                w0[a, i] = acc / L[i, i]
-            for i in range(nz - 1, -1, -1):
-                acc = w0[a, i]
-                for k in range(i + 1, nz):
-                    acc -= L[k, i] * w0[a, k]
-                w0[a, i] = acc / L[i, i]
+                w0[a, i] = -qT[a, i]
+            solve_factored(L, w0[a])
     mk = keep.shape[0]
     for c in range(axis_slots.shape[0]):
         o = axis_slots[c]
