@@ -165,7 +165,7 @@ def shortest_feasible_duration(
                 break
             hi, best, lo = lo, traj, lo / 2.0
         if lo < min_scale:
-            return DurationSearch(best, hi, best.duration_s, evaluations)
+            lo = hi  # nothing shorter is allowed: no bisection, but still the dense check below
     else:
         lo = hi / 2.0
     while (hi - lo) / hi > rel_tol:
@@ -176,10 +176,15 @@ def shortest_feasible_duration(
         else:
             hi, best = mid, traj
     # The bisection samples coarsely; at the boundary a limit may still be crossed
-    # between samples. Confirm on a grid ten times denser, stepping out if needed.
-    for _ in range(50):
-        if _is_feasible(best, vehicle, 10 * samples_per_segment):
-            break
+    # between samples (a rotor-speed dip 1 ms wide was seen missed by a 10x grid). Confirm
+    # on a grid a hundred times denser (4000 samples per segment by default, about a
+    # millisecond of checking), stepping out if needed.
+    while not _is_feasible(best, vehicle, 100 * samples_per_segment):
         hi *= 1.0 + rel_tol
+        if hi > max_scale:
+            raise PlanError(
+                f"waypoints: no trajectory for vehicle {vehicle.name} up to {max_scale}x the given duration "
+                "passes the dense feasibility check"
+            )
         best = attempt(hi) or best
     return DurationSearch(best, hi, best.duration_s, evaluations)

@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from offboard.config import load_vehicle
@@ -368,6 +368,12 @@ _vec = st.tuples(_small, _small, _small)
 
 
 @settings(derandomize=True, deadline=None, max_examples=40)
+# A rotor-speed dip about 1 ms wide that the duration search's 10x confirmation grid missed.
+@example(
+    position=(0.0, 0.0, 3.0), velocity=(0.24338059823480074, 0.1, 0.75),
+    acceleration=(-0.671875, -0.375997920705763, 0.314453125), jerk=(-0.40625, 0.5, 0.3125), yaw=0.0,
+    perch_point=(0.0, 0.0, 0.0), duration_s=0.8, descent=0.3, method="euler-lagrange",
+)
 @given(
     position=st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(1.0, 3.0)),
     velocity=_vec, acceleration=_vec, jerk=_vec,
