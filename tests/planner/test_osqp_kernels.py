@@ -17,6 +17,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from offboard.bench.planner import problem_specs
 from offboard.planner import parse_spec, plan
 from offboard.planner import osqp_qp
 from offboard.planner.spec import Limits
@@ -25,21 +26,13 @@ REST = {"velocity": [0.0, 0.0, 0.0], "acceleration": [0.0, 0.0, 0.0], "jerk": [0
 
 
 def tour_spec(vmax_fraction: float = 0.8, order: int = 7) -> dict:
-    """Problem (d) of issue 2: 10 waypoints, rest at both ends, |v_a| <= 80 % of the free peak."""
-    rng = np.random.default_rng(12345)
-    pts = [np.array([0.0, 0.0, 1.0])]
-    for _ in range(9):
-        pts.append(pts[-1] + rng.uniform(-1.5, 1.5, 3))
-    times = [0.0]
-    for p, q in zip(pts[:-1], pts[1:]):
-        times.append(times[-1] + float(np.linalg.norm(q - p)))
-    wps = [{"t": t, "position": p.tolist()} for t, p in zip(times, pts)]
-    wps[0].update(REST)
-    wps[-1].update(REST)
-    free = plan({"waypoints": wps, "order": 7}, "euler-lagrange")
+    """Problem (d) of issue 2 (the benchmark's own problem (c)): 10 waypoints, rest at both ends,
+    |v_a| <= ``vmax_fraction`` of the free peak, at polynomial ``order``."""
+    c = problem_specs()["c"]
+    free = plan(c, "euler-lagrange")
     t = np.linspace(free.start_time_s, free.end_time_s, 20001)
     peak = np.abs(free.position_derivative(t, 1)).max(axis=0)
-    return {"waypoints": wps, "order": order, "limits": {"velocity_m_s": (vmax_fraction * peak).tolist()}}
+    return {**c, "order": order, "limits": {"velocity_m_s": (vmax_fraction * peak).tolist()}}
 
 
 def reduced_qp(axis: int, order: int = 7):
